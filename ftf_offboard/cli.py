@@ -1,0 +1,68 @@
+"""The ``ftf-offboard`` command: one subcommand per job, each living in its own module.
+
+Every subcommand module exposes ``configure(parser)`` to declare its arguments and
+``run(args) -> int`` to do the work. Modules are imported only when their command runs, so
+``ftf-offboard paper`` never pays for the MAVLink stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+
+from ftf_offboard.errors import UsageError
+
+#: subcommand -> (module implementing it, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("ftf_offboard.demo", "fly the paper's formation on built-in vehicles over MAVLink"),
+    "paper": ("ftf_offboard.paper_cli", "reproduce Section 4 of the paper: figures and results"),
+    "sim": ("ftf_offboard.sim.cli", "host simulated PX4-like quadrotors on MAVLink/UDP"),
+    "fly": ("ftf_offboard.supervisor.cli", "fly a formation from a TOML config"),
+    "check": ("ftf_offboard.check", "validate a TOML config and print what it describes"),
+    "plot": ("ftf_offboard.plot", "draw the paper's figures from a run directory's logs"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        """Print ``message`` on one line and exit 2 (argparse's own convention)."""
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Build the parser; with ``only`` set, import and configure just that subcommand."""
+    parser = _Parser(prog="ftf-offboard", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, (module_name, help_text) in COMMANDS.items():
+        command_parser = sub.add_parser(name, help=help_text, description=help_text)
+        command_parser.set_defaults(_module=module_name)
+        if only is None or name == only:
+            importlib.import_module(module_name).configure(command_parser)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ftf-offboard`` console script."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    chosen = next((a for a in arguments if not a.startswith("-")), None)
+    args = build_parser(chosen if chosen in COMMANDS else None).parse_args(arguments)
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.run(args) or 0)
+    except UsageError as error:
+        print(f"ftf-offboard: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ftf-offboard: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

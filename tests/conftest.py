@@ -1,0 +1,109 @@
+"""Shared test helpers: free UDP ports on 127.0.0.1 and child processes that are always stopped.
+
+Tests never use PX4's fixed ports 14540–14550: every socket a test opens lives on a block of
+ports found free here, so two runs on one machine cannot cross.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator, Sequence
+
+import pytest
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+_PX4_FIXED_PORTS = range(14540, 14551)
+_LOCALHOST = "127.0.0.1"
+
+
+def _block_is_free(base: int, count: int) -> bool:
+    """True when ``count`` consecutive UDP ports from ``base`` can all be bound on loopback."""
+    sockets: list[socket.socket] = []
+    try:
+        for port in range(base, base + count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sockets.append(s)
+            s.bind((_LOCALHOST, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in sockets:
+            s.close()
+
+
+def free_udp_port_block(count: int = 1) -> int:
+    """Return the first of ``count`` consecutive free UDP ports on 127.0.0.1.
+
+    Ports are drawn at random from 20000–59999, away from PX4's 14540–14550 and from the
+    kernel's ephemeral range, and checked by binding each one.
+    """
+    rng = random.Random()
+    for _ in range(200):
+        base = rng.randrange(20000, 60000 - count)
+        if any(p in _PX4_FIXED_PORTS for p in range(base, base + count)):
+            continue
+        if _block_is_free(base, count):
+            return base
+    raise RuntimeError(f"no block of {count} free UDP ports found on {_LOCALHOST}")
+
+
+@pytest.fixture
+def udp_ports() -> "type[free_udp_port_block]":
+    """The :func:`free_udp_port_block` function, as a fixture."""
+    return free_udp_port_block  # type: ignore[return-value]
+
+
+class ChildProcesses:
+    """Starts child processes for one test and stops every one of them afterwards."""
+
+    def __init__(self) -> None:
+        self._children: list[subprocess.Popen[str]] = []
+
+    def start(self, argv: Sequence[str], **kwargs: object) -> subprocess.Popen[str]:
+        """Start ``argv`` in its own process group, text-mode pipes for stdout and stderr."""
+        kwargs.setdefault("stdout", subprocess.PIPE)
+        kwargs.setdefault("stderr", subprocess.PIPE)
+        child = subprocess.Popen(  # noqa: S603 - the tests' own commands
+            list(argv), text=True, start_new_session=True, **kwargs  # type: ignore[arg-type]
+        )
+        self._children.append(child)
+        return child
+
+    def ftf_offboard(self, *args: str, **kwargs: object) -> subprocess.Popen[str]:
+        """Start ``python -m ftf_offboard.cli ARGS``: the installed command, this interpreter."""
+        return self.start([sys.executable, "-m", "ftf_offboard.cli", *args], **kwargs)
+
+    def stop_all(self) -> None:
+        """SIGTERM each child's process group, then SIGKILL whatever is still alive after 5 s."""
+        for child in self._children:
+            if child.poll() is None:
+                try:
+                    os.killpg(child.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        for child in self._children:
+            try:
+                child.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(child.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                child.wait()
+
+
+@pytest.fixture
+def children() -> Iterator[ChildProcesses]:
+    """Child processes that are stopped when the test ends, whatever its outcome."""
+    group = ChildProcesses()
+    try:
+        yield group
+    finally:
+        group.stop_all()
