@@ -1,0 +1,252 @@
+"""Leader trajectories p_d(t) with exact analytic ṗ_d and p̈_d (the virtual leader of (10)).
+
+Every trajectory is a frozen dataclass with
+
+- ``sample(t) -> (position, velocity, acceleration)``: three float64 arrays of shape (3,),
+  world ENU metres, m/s and m/s²;
+- ``duration_s``: seconds after which the trajectory ends, ``None`` for unbounded.
+
+Time runs from ``t = 0``. Before 0 a trajectory holds its start point at rest; after
+``duration_s`` it holds its final point at rest (zero velocity and acceleration). Each one has
+bounded p_d, ṗ_d and p̈_d, as Assumption 1 of the paper requires. Constructors raise
+:class:`ValueError` on bad parameters; :mod:`ftf_offboard.config` validates the TOML first so
+that a person sees the field name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+Vector3 = tuple[float, float, float]
+Sample = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+#: Peak of the quintic time scaling's first derivative s'(τ) = 30τ²(1−τ)², reached at τ = 1/2.
+_QUINTIC_PEAK_RATE = 15.0 / 8.0
+
+
+class Trajectory(Protocol):
+    """What the consensus law needs from a leader: p_d, ṗ_d, p̈_d at a time, and an end."""
+
+    duration_s: float | None
+
+    def sample(self, t: float) -> Sample:
+        """Position, velocity and acceleration at time ``t`` seconds."""
+        ...
+
+
+def _vector3(name: str, value: Sequence[float]) -> Vector3:
+    """``value`` as a tuple of three finite floats, or a ValueError naming ``name``."""
+    items = tuple(float(v) for v in value)
+    if len(items) != 3 or not all(math.isfinite(v) for v in items):
+        raise ValueError(f"{name} must be three finite numbers, got {value!r}")
+    return items  # type: ignore[return-value]
+
+
+def _check_duration(duration_s: float | None) -> None:
+    """Raise ValueError unless ``duration_s`` is None or a finite number > 0."""
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise ValueError(f"duration_s must be > 0 seconds or None, got {duration_s!r}")
+
+
+def _at_rest(position: np.ndarray) -> Sample:
+    """``position`` with zero velocity and zero acceleration."""
+    return position, np.zeros(3), np.zeros(3)
+
+
+@dataclass(frozen=True)
+class HoldTrajectory:
+    """Stay at ``position``: p_d constant, ṗ_d = p̈_d = 0."""
+
+    position: Vector3
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _vector3("position", self.position))
+        _check_duration(self.duration_s)
+
+    def sample(self, t: float) -> Sample:
+        """The held position at rest, whatever ``t``."""
+        return _at_rest(np.array(self.position))
+
+
+@dataclass(frozen=True)
+class LineTrajectory:
+    """Constant velocity from ``start``: p_d = start + v·t for 0 ≤ t ≤ duration_s."""
+
+    start: Vector3
+    velocity: Vector3
+    duration_s: float | None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _vector3("start", self.start))
+        object.__setattr__(self, "velocity", _vector3("velocity", self.velocity))
+        _check_duration(self.duration_s)
+
+    def sample(self, t: float) -> Sample:
+        """Position on the line; at rest before 0 and after ``duration_s``."""
+        start = np.array(self.start)
+        if t <= 0.0:
+            return _at_rest(start)
+        velocity = np.array(self.velocity)
+        if self.duration_s is not None and t >= self.duration_s:
+            return _at_rest(start + velocity * self.duration_s)
+        return start + velocity * t, velocity, np.zeros(3)
+
+
+def _periodic_time(t: float, duration_s: float | None) -> float | None:
+    """The time to evaluate a periodic curve at, or None when it holds its start (t < 0)."""
+    if t < 0.0:
+        return None
+    return t if duration_s is None else min(t, duration_s)
+
+
+@dataclass(frozen=True)
+class CircleTrajectory:
+    """Horizontal circle: p_d = center + R (cos(ωt+φ), sin(ωt+φ), 0).
+
+    ω > 0 turns counter-clockwise seen from above (ENU). The paper's leader (38),
+    p_d = (5 sin 0.2t, 5 cos 0.2t, 5), is center (0, 0, 5), R = 5, ω = −0.2, φ = π/2:
+    see :func:`paper_leader`.
+    """
+
+    center: Vector3
+    radius_m: float
+    angular_rate_rad_s: float
+    phase_rad: float = 0.0
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _vector3("center", self.center))
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
+            raise ValueError(f"radius_m must be > 0, got {self.radius_m!r}")
+        if not (math.isfinite(self.angular_rate_rad_s) and math.isfinite(self.phase_rad)):
+            raise ValueError("angular_rate_rad_s and phase_rad must be finite")
+        _check_duration(self.duration_s)
+
+    def sample(self, t: float) -> Sample:
+        """Point on the circle; its start point at rest before 0, its end point after."""
+        tau = _periodic_time(t, self.duration_s)
+        angle = self.angular_rate_rad_s * (0.0 if tau is None else tau) + self.phase_rad
+        radial = np.array([math.cos(angle), math.sin(angle), 0.0])
+        position = np.array(self.center) + self.radius_m * radial
+        if tau is None or tau == self.duration_s:
+            return _at_rest(position)
+        tangent = np.array([-math.sin(angle), math.cos(angle), 0.0])
+        omega = self.angular_rate_rad_s
+        velocity = self.radius_m * omega * tangent
+        acceleration = -self.radius_m * omega**2 * radial
+        return position, velocity, acceleration
+
+
+@dataclass(frozen=True)
+class LemniscateTrajectory:
+    """Horizontal figure eight, the lemniscate of **Gerono**, with s = ωt + φ:
+
+    p_d = center + (a sin s, (a/2) sin 2s, 0)
+
+    ``half_width_m`` is a: the curve spans ±a along x (East) and ±a/2 along y (North), and
+    passes through the center at s = 0 and s = π. One loop takes 2π/|ω| seconds.
+    """
+
+    center: Vector3
+    half_width_m: float
+    angular_rate_rad_s: float
+    phase_rad: float = 0.0
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _vector3("center", self.center))
+        if not (math.isfinite(self.half_width_m) and self.half_width_m > 0.0):
+            raise ValueError(f"half_width_m must be > 0, got {self.half_width_m!r}")
+        if not (math.isfinite(self.angular_rate_rad_s) and math.isfinite(self.phase_rad)):
+            raise ValueError("angular_rate_rad_s and phase_rad must be finite")
+        _check_duration(self.duration_s)
+
+    def sample(self, t: float) -> Sample:
+        """Point on the figure eight; at rest before 0 and after ``duration_s``."""
+        tau = _periodic_time(t, self.duration_s)
+        s = self.angular_rate_rad_s * (0.0 if tau is None else tau) + self.phase_rad
+        a, w = self.half_width_m, self.angular_rate_rad_s
+        position = np.array(self.center) + np.array([a * math.sin(s), 0.5 * a * math.sin(2 * s), 0.0])
+        if tau is None or tau == self.duration_s:
+            return _at_rest(position)
+        velocity = np.array([a * w * math.cos(s), a * w * math.cos(2 * s), 0.0])
+        acceleration = np.array([-a * w**2 * math.sin(s), -2 * a * w**2 * math.sin(2 * s), 0.0])
+        return position, velocity, acceleration
+
+
+def _quintic(tau: float) -> tuple[float, float, float]:
+    """Rest-to-rest time scaling s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on [0, 1] and its two derivatives."""
+    s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    ds = 30.0 * tau**2 * (1.0 - tau) ** 2
+    dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    return s, ds, dds
+
+
+@dataclass(frozen=True)
+class WaypointTrajectory:
+    """Straight segments through ``points``, stopping at each, with a quintic time scaling.
+
+    On the segment from P_k to P_(k+1) of length L and duration T, p_d = P_k + s(τ)(P_(k+1) − P_k)
+    with τ = (t − t_k)/T and s(τ) = 10τ³ − 15τ⁴ + 6τ⁵: velocity and acceleration are continuous
+    and zero at every waypoint. T = (15/8)·L/speed_mps, so the peak speed on every segment is
+    exactly ``speed_mps``; the peak acceleration is (10/√3)·L/T² = (10/√3)(8/15)²·speed²/L.
+    Consecutive equal points are a pause of zero length and are dropped. ``duration_s`` is the
+    sum of the segment durations.
+    """
+
+    points: tuple[Vector3, ...]
+    speed_mps: float
+    duration_s: float = field(init=False)
+    _segment_starts_s: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        points = tuple(_vector3(f"points[{k}]", p) for k, p in enumerate(self.points))
+        if len(points) < 2:
+            raise ValueError(f"points must hold at least 2 waypoints, got {len(points)}")
+        if not (math.isfinite(self.speed_mps) and self.speed_mps > 0.0):
+            raise ValueError(f"speed_mps must be > 0, got {self.speed_mps!r}")
+        distinct = [points[0]] + [b for a, b in zip(points, points[1:]) if a != b]
+        if len(distinct) < 2:
+            raise ValueError("points must not all be the same point")
+        starts = [0.0]
+        for a, b in zip(distinct, distinct[1:]):
+            length = math.dist(a, b)
+            starts.append(starts[-1] + _QUINTIC_PEAK_RATE * length / self.speed_mps)
+        object.__setattr__(self, "points", tuple(distinct))
+        object.__setattr__(self, "_segment_starts_s", tuple(starts))
+        object.__setattr__(self, "duration_s", starts[-1])
+
+    def sample(self, t: float) -> Sample:
+        """Point on the path; at rest on the first point before 0 and the last after the end."""
+        if t <= 0.0:
+            return _at_rest(np.array(self.points[0]))
+        if t >= self.duration_s:
+            return _at_rest(np.array(self.points[-1]))
+        starts = self._segment_starts_s
+        k = int(np.searchsorted(starts, t, side="right")) - 1
+        segment_s = starts[k + 1] - starts[k]
+        a, b = np.array(self.points[k]), np.array(self.points[k + 1])
+        s, ds, dds = _quintic((t - starts[k]) / segment_s)
+        chord = b - a
+        return a + s * chord, chord * ds / segment_s, chord * dds / segment_s**2
+
+
+#: The paper's leader speed: ω in (38), rad/s.
+PAPER_LEADER_RATE_RAD_S = 0.2
+
+
+def paper_leader(duration_s: float | None = None) -> CircleTrajectory:
+    """The paper's leader (38): p_d(t) = (5 sin 0.2t, 5 cos 0.2t, 5)."""
+    return CircleTrajectory(
+        center=(0.0, 0.0, 5.0),
+        radius_m=5.0,
+        angular_rate_rad_s=-PAPER_LEADER_RATE_RAD_S,
+        phase_rad=math.pi / 2,
+        duration_s=duration_s,
+    )

@@ -1,0 +1,130 @@
+"""Leader trajectories: analytic derivatives against finite differences, ends, the paper's (38)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ftf_offboard.trajectories import (
+    CircleTrajectory,
+    HoldTrajectory,
+    LemniscateTrajectory,
+    LineTrajectory,
+    WaypointTrajectory,
+    paper_leader,
+)
+
+_STEP_S = 1e-5
+
+TRAJECTORIES = {
+    "hold": HoldTrajectory((1.0, 2.0, 3.0)),
+    "line": LineTrajectory((0.0, 0.0, 2.0), (1.0, -0.5, 0.2), duration_s=20.0),
+    "circle": CircleTrajectory((1.0, -2.0, 4.0), 3.0, 0.4, phase_rad=0.3, duration_s=30.0),
+    "lemniscate": LemniscateTrajectory((0.0, 0.0, 5.0), 4.0, -0.3, phase_rad=1.0, duration_s=40.0),
+    "waypoints": WaypointTrajectory(((0, 0, 2), (4, 0, 2), (4, 3, 5), (0, 0, 2)), speed_mps=1.5),
+    "paper": paper_leader(),
+}
+
+
+def _interior_times(duration_s: float | None) -> np.ndarray:
+    """Times strictly inside the trajectory, avoiding its ends and waypoint joints by a margin."""
+    end = 25.0 if duration_s is None else duration_s
+    return np.linspace(0.013 * end, 0.987 * end, 37)
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_velocity_and_acceleration_match_central_differences(name: str) -> None:
+    trajectory = TRAJECTORIES[name]
+    for t in _interior_times(trajectory.duration_s):
+        position, velocity, acceleration = trajectory.sample(float(t))
+        before = trajectory.sample(float(t) - _STEP_S)
+        after = trajectory.sample(float(t) + _STEP_S)
+        np.testing.assert_allclose((after[0] - before[0]) / (2 * _STEP_S), velocity, atol=1e-6)
+        np.testing.assert_allclose((after[1] - before[1]) / (2 * _STEP_S), acceleration, atol=1e-5)
+        assert position.shape == velocity.shape == acceleration.shape == (3,)
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_after_the_end_the_final_point_is_held_at_rest(name: str) -> None:
+    trajectory = TRAJECTORIES[name]
+    if trajectory.duration_s is None:
+        pytest.skip("unbounded")
+    end = trajectory.sample(trajectory.duration_s - 1e-9)[0]
+    for t in (trajectory.duration_s, trajectory.duration_s + 5.0, 1e6):
+        position, velocity, acceleration = trajectory.sample(t)
+        np.testing.assert_allclose(position, end, atol=1e-6)
+        assert not velocity.any() and not acceleration.any()
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_before_the_start_the_first_point_is_held_at_rest(name: str) -> None:
+    trajectory = TRAJECTORIES[name]
+    position, velocity, acceleration = trajectory.sample(-3.0)
+    np.testing.assert_allclose(position, trajectory.sample(0.0)[0])
+    assert not velocity.any() and not acceleration.any()
+
+
+def test_paper_leader_is_equation_38() -> None:
+    leader = paper_leader()
+    for t in np.linspace(0.0, 60.0, 13):
+        position, velocity, acceleration = leader.sample(float(t))
+        w = 0.2
+        np.testing.assert_allclose(position, [5 * math.sin(w * t), 5 * math.cos(w * t), 5], atol=1e-12)
+        np.testing.assert_allclose(velocity, [5 * w * math.cos(w * t), -5 * w * math.sin(w * t), 0], atol=1e-12)
+        np.testing.assert_allclose(
+            acceleration, [-5 * w * w * math.sin(w * t), -5 * w * w * math.cos(w * t), 0], atol=1e-12
+        )
+    assert leader.duration_s is None
+
+
+def test_waypoints_stop_at_every_point_and_peak_at_the_given_speed() -> None:
+    points = ((0, 0, 1), (3, 0, 1), (3, 4, 1))
+    trajectory = WaypointTrajectory(points, speed_mps=2.0)
+    assert trajectory.duration_s == pytest.approx(15 / 8 * (3 + 4) / 2.0)
+    joint = 15 / 8 * 3 / 2.0
+    position, velocity, _ = trajectory.sample(joint)
+    np.testing.assert_allclose(position, points[1], atol=1e-12)
+    np.testing.assert_allclose(velocity, 0.0, atol=1e-12)
+    speeds = [np.linalg.norm(trajectory.sample(t)[1]) for t in np.linspace(0, trajectory.duration_s, 2001)]
+    assert max(speeds) == pytest.approx(2.0, rel=1e-4)
+
+
+def test_waypoints_drop_repeated_points() -> None:
+    trajectory = WaypointTrajectory(((0, 0, 1), (0, 0, 1), (2, 0, 1)), speed_mps=1.0)
+    assert len(trajectory.points) == 2
+
+
+def test_line_moves_at_its_velocity() -> None:
+    trajectory = LineTrajectory((1, 2, 3), (0.5, 0, -0.1), duration_s=10.0)
+    position, velocity, acceleration = trajectory.sample(4.0)
+    np.testing.assert_allclose(position, [3.0, 2.0, 2.6])
+    np.testing.assert_allclose(velocity, [0.5, 0, -0.1])
+    assert not acceleration.any()
+
+
+def test_gerono_lemniscate_crosses_its_center() -> None:
+    trajectory = LemniscateTrajectory((1, 1, 3), 2.0, math.pi / 10)
+    np.testing.assert_allclose(trajectory.sample(0.0)[0], [1, 1, 3], atol=1e-12)
+    np.testing.assert_allclose(trajectory.sample(10.0)[0], [1, 1, 3], atol=1e-12)
+    np.testing.assert_allclose(trajectory.sample(5.0)[0], [3, 1, 3], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: HoldTrajectory((0, 0)),
+        lambda: HoldTrajectory((0, 0, math.nan)),
+        lambda: LineTrajectory((0, 0, 0), (1, 0, 0), duration_s=0.0),
+        lambda: CircleTrajectory((0, 0, 0), -1.0, 0.1),
+        lambda: CircleTrajectory((0, 0, 0), 1.0, math.inf),
+        lambda: LemniscateTrajectory((0, 0, 0), 0.0, 0.1),
+        lambda: WaypointTrajectory(((0, 0, 0),), 1.0),
+        lambda: WaypointTrajectory(((0, 0, 0), (0, 0, 0)), 1.0),
+        lambda: WaypointTrajectory(((0, 0, 0), (1, 0, 0)), 0.0),
+    ],
+)
+def test_bad_parameters_raise_value_error(build) -> None:
+    with pytest.raises(ValueError):
+        build()
