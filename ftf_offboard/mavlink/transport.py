@@ -1,0 +1,264 @@
+"""One UDP socket speaking MAVLink 2: the transport under both the simulator and the supervisor.
+
+:class:`MavlinkEndpoint` owns an asyncio datagram socket and a pymavlink ``MAVLink`` codec.
+Every datagram is parsed on its own (a truncated frame in one datagram never corrupts the
+next), with pymavlink's robust parsing, so garbage is counted instead of raised:
+
+- ``bad_crc``: frames whose checksum (with the message's CRC_EXTRA) does not match;
+- ``bad_signature``: with a signing key, unsigned or wrongly signed frames (MAVLink 2 signing);
+- ``unknown_message_id``: well-formed frames of a message id the dialect does not define;
+- ``malformed``: bytes that are no frame at all (bad prefix, bad length, truncated).
+
+Peers are learned from incoming datagrams, the way PX4 and MAVSDK answer "whoever talks to
+them"; :meth:`MavlinkEndpoint.send` goes to one address, or to the fixed remote plus every peer.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ftf_offboard.errors import UsageError
+
+Address = tuple[str, int]
+MessageHandler = Callable[[Any, Address], None]
+FrameHandler = Callable[[bytes, bool], None]
+"""Called with each raw frame and True for incoming, False for outgoing (for .tlog writers)."""
+
+SIGNING_EPOCH_UNIX_S = 1_420_070_400
+"""MAVLink 2 signing timestamps count 10 µs units from 2015-01-01T00:00:00Z."""
+
+_PEER_LIMIT = 64
+"""Most peers one endpoint remembers; the oldest is forgotten first (bounds memory under spoofing)."""
+
+
+@dataclass
+class LinkCounters:
+    """What one endpoint has received, rejected and sent since it opened."""
+
+    datagrams_received: int = 0
+    messages_received: int = 0
+    bad_crc: int = 0
+    bad_signature: int = 0
+    unknown_message_id: int = 0
+    malformed: int = 0
+    messages_sent: int = 0
+    send_errors: int = 0
+
+    @property
+    def rejected(self) -> int:
+        """Every frame or byte run that was dropped instead of delivered."""
+        return self.bad_crc + self.bad_signature + self.unknown_message_id + self.malformed
+
+    def as_dict(self) -> dict[str, int]:
+        """The counters as a plain dict, for logs and status lines."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def signing_timestamp_now() -> int:
+    """The current MAVLink 2 signing timestamp (10 µs units since 2015)."""
+    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+def new_codec(source_system: int, source_component: int, signing_key: bytes | None = None) -> Any:
+    """A pymavlink MAVLink 2 codec (``MAVLink`` object) for the common dialect.
+
+    With ``signing_key`` (32 bytes) outgoing frames are signed and incoming frames must carry a
+    valid signature.
+    """
+    if not (1 <= source_system <= 255 and 0 <= source_component <= 255):
+        raise ValueError(f"MAVLink ids must be bytes (system 1–255), got {source_system}/{source_component}")
+    codec = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+    codec.robust_parsing = True
+    if signing_key is not None:
+        if len(signing_key) != 32:
+            raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(signing_key)}")
+        codec.signing.secret_key = bytes(signing_key)
+        codec.signing.sign_outgoing = True
+        codec.signing.timestamp = signing_timestamp_now()
+    return codec
+
+
+def _classify_rejection(reason: str) -> str:
+    """Counter name for a pymavlink MAVLink_bad_data reason."""
+    lowered = reason.lower()
+    if "crc" in lowered:
+        return "bad_crc"
+    if "signature" in lowered:
+        return "bad_signature"
+    return "malformed"
+
+
+class MavlinkEndpoint(asyncio.DatagramProtocol):
+    """A MAVLink 2 endpoint on one UDP socket.
+
+    Build it with :meth:`open`. ``on_message(message, address)`` is called for every valid
+    message, in the event loop, as datagrams arrive; ``on_frame(raw, incoming)`` (optional) sees
+    every valid frame's bytes in both directions.
+    """
+
+    def __init__(
+        self,
+        *,
+        source_system: int,
+        source_component: int,
+        on_message: MessageHandler,
+        remote: Address | None = None,
+        on_frame: FrameHandler | None = None,
+        signing_key: bytes | None = None,
+    ) -> None:
+        self.codec = new_codec(source_system, source_component, signing_key)
+        self.counters = LinkCounters()
+        self.remote = remote
+        self.peers: dict[Address, float] = {}
+        self._on_message = on_message
+        self._on_frame = on_frame
+        self._transport: asyncio.DatagramTransport | None = None
+        self._closed = asyncio.get_running_loop().create_future()
+
+    @classmethod
+    async def open(
+        cls,
+        *,
+        source_system: int,
+        source_component: int,
+        on_message: MessageHandler,
+        local: Address | None = None,
+        remote: Address | None = None,
+        on_frame: FrameHandler | None = None,
+        signing_key: bytes | None = None,
+    ) -> MavlinkEndpoint:
+        """Open a socket bound to ``local`` (an ephemeral port if None) that also sends to ``remote``.
+
+        Raises :class:`~ftf_offboard.errors.UsageError` naming the address when it cannot bind.
+        """
+        loop = asyncio.get_running_loop()
+        bind = local if local is not None else ("0.0.0.0", 0)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            sock.bind(bind)
+        except OSError as error:
+            sock.close()
+            raise UsageError(f"cannot bind UDP {bind[0]}:{bind[1]}: {error.strerror or error}") from error
+        sock.setblocking(False)
+        _, protocol = await loop.create_datagram_endpoint(
+            lambda: cls(
+                source_system=source_system,
+                source_component=source_component,
+                on_message=on_message,
+                remote=remote,
+                on_frame=on_frame,
+                signing_key=signing_key,
+            ),
+            sock=sock,
+        )
+        return protocol
+
+    @property
+    def local_address(self) -> Address:
+        """The (host, port) this endpoint's socket is bound to."""
+        if self._transport is None:
+            raise RuntimeError("endpoint is not open")
+        host, port = self._transport.get_extra_info("sockname")[:2]
+        return host, port
+
+    @property
+    def is_open(self) -> bool:
+        """True until :meth:`close` (or a transport error) closes the socket."""
+        return self._transport is not None and not self._transport.is_closing()
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:  # noqa: D102 - asyncio API
+        self._transport = transport  # type: ignore[assignment]
+
+    def connection_lost(self, exc: Exception | None) -> None:  # noqa: D102 - asyncio API
+        if not self._closed.done():
+            self._closed.set_result(None)
+
+    def error_received(self, exc: Exception) -> None:
+        """ICMP errors (a peer's port closed): counted, never fatal."""
+        self.counters.send_errors += 1
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:
+        """Parse one datagram on its own and deliver its valid messages."""
+        counters = self.counters
+        counters.datagrams_received += 1
+        codec = self.codec
+        codec.buf = bytearray()
+        codec.buf_index = 0
+        codec.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        try:
+            messages = codec.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001
+            # pymavlink's robust mode still raises on a few malformed payloads (struct errors
+            # inside a message decoder); bad bytes from the wire must never stop the link.
+            counters.malformed += 1
+            return
+        if codec.buf_len() > 0:
+            counters.malformed += 1
+        delivered = False
+        for message in messages:
+            message_id = message.get_msgId()
+            if message_id == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
+                setattr(counters, name := _classify_rejection(message.reason), getattr(counters, name) + 1)
+                continue
+            if message_id == mavlink2.MAVLINK_MSG_ID_UNKNOWN:
+                counters.unknown_message_id += 1
+                continue
+            counters.messages_received += 1
+            delivered = True
+            if self._on_frame is not None:
+                self._on_frame(bytes(message.get_msgbuf()), True)
+            self._on_message(message, addr)
+        if delivered:
+            self._remember_peer(addr)
+
+    def _remember_peer(self, addr: Address) -> None:
+        peers = self.peers
+        if addr not in peers and len(peers) >= _PEER_LIMIT:
+            del peers[min(peers, key=peers.__getitem__)]
+        peers[addr] = time.monotonic()
+
+    def pack(self, message: Any) -> bytes:
+        """Encode ``message`` as a MAVLink 2 frame from this endpoint's ids, advancing the sequence."""
+        codec = self.codec
+        frame = message.pack(codec)
+        codec.seq = (codec.seq + 1) % 256
+        return bytes(frame)
+
+    def send(self, message: Any, addr: Address | None = None) -> None:
+        """Send ``message`` to ``addr``, or to the fixed remote and every peer heard from."""
+        self.send_frame(self.pack(message), addr)
+
+    def send_frame(self, frame: bytes, addr: Address | None = None) -> None:
+        """Send an already packed frame (see :meth:`pack`) like :meth:`send`."""
+        transport = self._transport
+        if transport is None or transport.is_closing():
+            return
+        if addr is not None:
+            targets: list[Address] = [addr]
+        else:
+            targets = list(self.peers)
+            if self.remote is not None and self.remote not in self.peers:
+                targets.append(self.remote)
+        for target in targets:
+            transport.sendto(frame, target)
+        if targets:
+            self.counters.messages_sent += 1
+            if self._on_frame is not None:
+                self._on_frame(frame, False)
+
+    def close(self) -> None:
+        """Close the socket; pending sends are dropped."""
+        if self._transport is not None:
+            self._transport.close()
+
+    async def wait_closed(self) -> None:
+        """Wait until the socket is closed."""
+        await asyncio.shield(self._closed)
