@@ -1,0 +1,573 @@
+"""The flight config: TOML in, a validated :class:`FlightConfig` out, before anything connects.
+
+``load_config(path)`` parses the file with :mod:`tomllib`, checks every field (type, range,
+unknown keys, the graph's Assumption 3, connection URLs, ports already in use) and raises
+:class:`~ftf_offboard.errors.UsageError` with one line ``FILE: FIELD: what was expected`` on
+the first problem. TOML carries human units (degrees, compass headings); the dataclasses carry
+SI units and the paper's frame (radians, ENU yaw). The schema is documented in docs/config.md.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import os
+import socket
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ftf_offboard.config_fields import NON_NEGATIVE, POSITIVE, UNIT_CLOSED, UNIT_OPEN, Range, Table
+from ftf_offboard.errors import UsageError
+from ftf_offboard.formation import SHAPES, followers_without_leader_path, graph_from_edges, shape_offsets
+from ftf_offboard.frames import GeodeticOrigin
+from ftf_offboard.laws.consensus import SCHEMES, ConsensusGains
+from ftf_offboard.laws.graph import Graph
+from ftf_offboard.laws.thrust import STANDARD_GRAVITY_MPS2, ActuatorLimits
+from ftf_offboard.mavlink.connection import ConnectionSpec, parse_connection_url
+from ftf_offboard.trajectories import (
+    CircleTrajectory,
+    HoldTrajectory,
+    LemniscateTrajectory,
+    LineTrajectory,
+    Trajectory,
+    WaypointTrajectory,
+)
+
+AUTOPILOTS = ("px4", "ardupilot")
+"""Autopilots the schema accepts; the supervisor flies ``px4`` (ArduPilot's adapter is next)."""
+
+YAW_POLICIES = ("fixed", "along_track", "hold_initial")
+"""``fixed``: one heading for all; ``along_track``: face the leader's velocity;
+``hold_initial``: keep each vehicle's heading at the start."""
+
+DISCONNECT_POLICIES = ("repin", "land")
+"""What happens to followers cut off from the leader when a vehicle leaves the formation:
+``repin`` pins one of them to the leader (b = the lost pin's weight), ``land`` lands them."""
+
+LEADER_KINDS = ("hold", "line", "circle", "lemniscate", "waypoints")
+TOPOLOGIES = ("path", "ring", "complete")
+
+MAX_SYSTEMS_PER_LINK = 254
+"""MAVLink system ids 1–255, one byte: at most this many vehicles on one connection."""
+
+MIN_CONTROL_RATE_HZ = 2.0
+"""PX4 leaves OFFBOARD when setpoints arrive slower than 2 Hz (COM_OF_LOSS_T proof of life)."""
+
+DEFAULT_CONTROL_RATE_HZ = 50.0
+DEFAULT_TELEMETRY_TIMEOUT_S = 0.5
+DEFAULT_TAKEOFF_ALTITUDE_M = 2.0
+DEFAULT_HOVER_THRUST = 0.5
+"""PX4's MPC_THR_HOVER default: normalized thrust that holds altitude."""
+DEFAULT_MIN_THRUST = 0.12
+"""PX4's MPC_THR_MIN default."""
+DEFAULT_MAX_THRUST = 1.0
+"""PX4's MPC_THR_MAX default."""
+DEFAULT_SAFETY_MAX_TILT_DEG = 60.0
+DEFAULT_MAX_SPEED_MPS = 12.0
+DEFAULT_MIN_ALTITUDE_M = 0.5
+DEFAULT_LOG_DIR = "runs"
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One vehicle of the formation, in formation order (index i of every (n, ...) array).
+
+    Attributes:
+        name: unique name, used by the graph and the logs.
+        url: the connection URL as written; ``connection`` is its parsed form. Several vehicles
+            may share one URL, told apart by ``system_id``.
+        system_id, component_id: MAVLink ids of the autopilot (PX4 SITL instance i: i + 1, 1).
+        autopilot: one of :data:`AUTOPILOTS`.
+        hover_thrust: normalized thrust that holds altitude, in (0, 1) (PX4 MPC_THR_HOVER).
+        min_thrust, max_thrust: normalized thrust command range, 0 ≤ min < hover < max ≤ 1.
+        actuator_limits: the limits the law saturates μ with for this vehicle: the tighter of
+            ``control.limits`` and what the thrust range allows (g·max_thrust/hover ceiling,
+            g·min_thrust/hover vertical floor) and this vehicle's tilt limit.
+        origin_enu_m: where this vehicle's local frame origin lies in the formation ENU frame,
+            metres; None: measured at connect from GLOBAL_POSITION_INT against the origin.
+    """
+
+    name: str
+    url: str
+    connection: ConnectionSpec
+    system_id: int
+    component_id: int
+    autopilot: str
+    hover_thrust: float
+    min_thrust: float
+    max_thrust: float
+    actuator_limits: ActuatorLimits
+    origin_enu_m: tuple[float, float, float] | None
+
+
+@dataclass(frozen=True)
+class YawConfig:
+    """Yaw reference ψ_d of (23). ``yaw_rad`` is ENU (from East, counter-clockwise); used by
+    ``fixed`` only."""
+
+    policy: str
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits the supervisor watches; crossing one lands the formation.
+
+    Attributes:
+        geofence_min_m, geofence_max_m: corners of the allowed box, formation ENU frame, metres.
+        min_altitude_m: lowest allowed z once airborne, metres (formation frame).
+        max_tilt_rad: largest measured tilt, radians.
+        max_speed_mps: largest measured speed, m/s.
+    """
+
+    geofence_min_m: tuple[float, float, float]
+    geofence_max_m: tuple[float, float, float]
+    min_altitude_m: float
+    max_tilt_rad: float
+    max_speed_mps: float
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """``telemetry_timeout_s``: link age after which a vehicle leaves the formation;
+    ``on_disconnect``: one of :data:`DISCONNECT_POLICIES`."""
+
+    telemetry_timeout_s: float
+    on_disconnect: str
+
+
+@dataclass(frozen=True, eq=False)
+class FlightConfig:
+    """Everything ``ftf-offboard fly`` needs, validated.
+
+    Attributes:
+        source: the config file.
+        vehicles: the formation's vehicles; index i everywhere below.
+        graph: follower graph a_ij and leader pins b_i of (10).
+        offsets: (n, 3) formation offsets Δ_i, ENU metres.
+        formation_shape: the shape that produced ``offsets`` ("offsets" when explicit).
+        leader: the leader trajectory p_d(t).
+        gains: gains and exponents of (10).
+        scheme: one of the laws' ``SCHEMES``.
+        control_rate_hz: rate of the control tick and of the setpoint stream.
+        yaw: yaw reference policy.
+        limits: the config's ``control.limits`` (each vehicle's own are in ``actuator_limits``).
+        safety, failsafe: see their classes.
+        takeoff_altitude_m: altitude (formation frame z) all vehicles climb to before the formation.
+        duration_s: flight time after takeoff, seconds; None: until Ctrl-C.
+        log_dir: directory where each run gets its own sub-directory.
+        origin: formation geodetic origin; None: the first vehicle's first global position.
+    """
+
+    source: Path
+    vehicles: tuple[VehicleConfig, ...]
+    graph: Graph
+    offsets: np.ndarray
+    formation_shape: str
+    leader: Trajectory
+    gains: ConsensusGains
+    scheme: str
+    control_rate_hz: float
+    yaw: YawConfig
+    limits: ActuatorLimits
+    safety: SafetyConfig
+    failsafe: FailsafeConfig
+    takeoff_altitude_m: float
+    duration_s: float | None
+    log_dir: Path
+    origin: GeodeticOrigin | None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Vehicle names in formation order."""
+        return tuple(v.name for v in self.vehicles)
+
+
+def load_config(path: str | os.PathLike[str], *, probe_ports: bool = True) -> FlightConfig:
+    """Read and validate the TOML config at ``path``.
+
+    With ``probe_ports`` (the default) every ``udpin`` address is bound for a moment to check
+    that it is free, and every serial device must exist. Raises UsageError (one line).
+    """
+    source = Path(path)
+    try:
+        text = source.read_text(encoding="utf-8")
+    except OSError as error:
+        raise UsageError(f"{source}: cannot read the config: {error.strerror or error}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise UsageError(f"{source}: TOML syntax error: {error}") from None
+    config = parse_config(data, str(source))
+    if probe_ports:
+        check_connections_available(config)
+    return config
+
+
+def parse_config(data: dict[str, object], source: str) -> FlightConfig:
+    """Validate an already parsed TOML document; ``source`` names it in errors."""
+    root = Table(source, "", data)
+    mission = root.table("mission")
+    takeoff_altitude_m = mission.number("takeoff_altitude_m", DEFAULT_TAKEOFF_ALTITUDE_M, POSITIVE)
+    mission_duration_s = mission.optional_number("duration_s", POSITIVE)
+    log_dir = Path(mission.string("log_dir", DEFAULT_LOG_DIR))
+    mission.finish()
+
+    origin_table = root.table("origin")
+    origin = _origin(origin_table) if "origin" in root else None
+    control = root.table("control")
+    limits = _actuator_limits(control.table("limits"))
+    vehicles = _vehicles(root.tables("vehicles"), limits)
+    names = tuple(v.name for v in vehicles)
+    formation = root.table("formation", required=True)
+    offsets, shape = _offsets(formation, names)
+    graph = _graph(formation.table("graph", required=True), names)
+    formation.finish()
+    leader = _leader(root.table("leader", required=True))
+    gains = _gains(control.table("gains"))
+    scheme = control.string("scheme", "fixed_time", SCHEMES)
+    rate_hz = control.number(
+        "rate_hz", DEFAULT_CONTROL_RATE_HZ, Range(MIN_CONTROL_RATE_HZ, 1000.0, low_open=True)
+    )
+    yaw = _yaw(control.table("yaw"))
+    control.finish()
+    safety = _safety(root.table("safety"))
+    failsafe = _failsafe(root.table("failsafe"))
+    root.finish()
+
+    duration_s = mission_duration_s if mission_duration_s is not None else leader.duration_s
+    _check_flight_fits_safety(root, leader, offsets, takeoff_altitude_m, duration_s, safety)
+    return FlightConfig(
+        source=Path(source), vehicles=vehicles, graph=graph, offsets=offsets, formation_shape=shape,
+        leader=leader, gains=gains, scheme=scheme, control_rate_hz=rate_hz, yaw=yaw, limits=limits,
+        safety=safety, failsafe=failsafe, takeoff_altitude_m=takeoff_altitude_m,
+        duration_s=duration_s, log_dir=log_dir, origin=origin,
+    )
+
+
+def _origin(table: Table) -> GeodeticOrigin:
+    """``[origin]``: the formation's geodetic origin (WGS-84 degrees, AMSL metres)."""
+    origin = GeodeticOrigin(
+        lat_deg=table.number("lat_deg", within=Range(-90.0, 90.0)),
+        lon_deg=table.number("lon_deg", within=Range(-180.0, 180.0)),
+        alt_m=table.number("alt_m", 0.0),
+    )
+    table.finish()
+    return origin
+
+
+def _actuator_limits(table: Table) -> ActuatorLimits:
+    """``[control.limits]``: saturation of μ before (23); defaults are ActuatorLimits'."""
+    default = ActuatorLimits()
+    max_tilt_deg = table.number(
+        "max_tilt_deg", math.degrees(default.max_tilt_rad), Range(0.0, 90.0, low_open=True, high_open=True)
+    )
+    max_accel = table.number("max_accel_mps2", default.max_accel_mps2, POSITIVE)
+    min_vertical = table.number("min_vertical_accel_mps2", default.min_vertical_accel_mps2, POSITIVE)
+    table.finish()
+    if max_accel <= min_vertical:
+        raise table.error("max_accel_mps2", f"expected more than min_vertical_accel_mps2 ({min_vertical:g})")
+    return ActuatorLimits(math.radians(max_tilt_deg), max_accel, min_vertical)
+
+
+def _vehicles(tables: list[Table], limits: ActuatorLimits) -> tuple[VehicleConfig, ...]:
+    """``[[vehicles]]``: names unique, one (connection, system id) per vehicle."""
+    vehicles: list[VehicleConfig] = []
+    seen_names: dict[str, int] = {}
+    seen_links: dict[tuple[ConnectionSpec, int], str] = {}
+    for table in tables:
+        vehicle = _vehicle(table, limits)
+        if vehicle.name in seen_names:
+            raise table.error("name", f"duplicate vehicle name {vehicle.name!r} (also vehicles[{seen_names[vehicle.name]}])")
+        seen_names[vehicle.name] = len(vehicles)
+        link = (vehicle.connection, vehicle.system_id)
+        if link in seen_links:
+            raise table.error(
+                "system_id",
+                f"duplicate system id {vehicle.system_id} on {vehicle.url} (also vehicle {seen_links[link]!r}); "
+                "vehicles sharing a connection need distinct system ids",
+            )
+        seen_links[link] = vehicle.name
+        vehicles.append(vehicle)
+    return tuple(vehicles)
+
+
+def _vehicle(table: Table, limits: ActuatorLimits) -> VehicleConfig:
+    """One ``[[vehicles]]`` table."""
+    name = table.string("name")
+    if not name or not all(c.isalnum() or c in "_-" for c in name):
+        raise table.error("name", f"expected letters, digits, '_' or '-', got {name!r}")
+    url = table.string("url")
+    try:
+        connection = parse_connection_url(url)
+    except ValueError as error:
+        raise table.error("url", str(error)) from None
+    system_id = table.integer("system_id", within=Range(1, 255))
+    component_id = table.integer("component_id", 1, Range(1, 255))
+    autopilot = table.string("autopilot", "px4", AUTOPILOTS)
+    hover = table.number("hover_thrust", DEFAULT_HOVER_THRUST, UNIT_OPEN)
+    min_thrust = table.number("min_thrust", DEFAULT_MIN_THRUST, Range(0.0, hover, high_open=True))
+    max_thrust = table.number("max_thrust", DEFAULT_MAX_THRUST, Range(hover, 1.0, low_open=True))
+    max_tilt_deg = table.number(
+        "max_tilt_deg", math.degrees(limits.max_tilt_rad), Range(0.0, 90.0, low_open=True, high_open=True)
+    )
+    origin_enu_m = table.optional_vector3("origin_enu_m")
+    table.finish()
+    ceiling_mps2 = min(limits.max_accel_mps2, STANDARD_GRAVITY_MPS2 * max_thrust / hover)
+    floor_mps2 = max(limits.min_vertical_accel_mps2, STANDARD_GRAVITY_MPS2 * min_thrust / hover)
+    if ceiling_mps2 <= floor_mps2:
+        raise table.error("max_thrust", f"the thrust range leaves no room between a {floor_mps2:.3g} m/s² floor and a {ceiling_mps2:.3g} m/s² ceiling")
+    own_limits = ActuatorLimits(
+        max_tilt_rad=min(math.radians(max_tilt_deg), limits.max_tilt_rad),
+        max_accel_mps2=ceiling_mps2,
+        min_vertical_accel_mps2=floor_mps2,
+    )
+    return VehicleConfig(
+        name=name, url=url, connection=connection, system_id=system_id, component_id=component_id,
+        autopilot=autopilot, hover_thrust=hover, min_thrust=min_thrust, max_thrust=max_thrust,
+        actuator_limits=own_limits, origin_enu_m=origin_enu_m,
+    )
+
+
+def _offsets(formation: Table, names: tuple[str, ...]) -> tuple[np.ndarray, str]:
+    """``[formation]``: a named ``shape`` or an explicit ``[formation.offsets]`` table."""
+    count = len(names)
+    if "offsets" in formation:
+        formation.raw("shape", None)
+        if "shape" in formation:
+            raise formation.error("shape", "give either shape or [formation.offsets], not both")
+        table = formation.table("offsets")
+        offsets = np.array([table.vector3(name) for name in names])
+        table.finish()
+        return offsets, "offsets"
+    shape = formation.raw("shape", None)
+    if shape is None:
+        raise formation.error("shape", f"missing field: expected shape = one of {', '.join(SHAPES)}, or a [formation.offsets] table")
+    shape = formation.string("shape", choices=SHAPES)
+    spacing_m = formation.optional_number("spacing_m", POSITIVE)
+    radius_m = formation.optional_number("radius_m", POSITIVE) if shape == "polygon" else None
+    first_angle_deg = formation.number("first_angle_deg", 90.0) if shape == "polygon" else 90.0
+    heading_deg = formation.number("heading_deg", 0.0) if shape in ("line", "grid") else 0.0
+    columns = formation.raw("columns", None) if shape == "grid" else None
+    if columns is not None:
+        columns = formation.integer("columns", within=Range(1, None))
+    if spacing_m is None and radius_m is None:
+        needed = "radius_m or spacing_m" if shape == "polygon" else "spacing_m"
+        raise formation.error(needed.split()[0], f"missing field: a {shape} needs {needed}")
+    offsets = shape_offsets(
+        shape, count, spacing_m=spacing_m, radius_m=radius_m, first_angle_rad=math.radians(first_angle_deg),
+        heading_rad=math.radians(heading_deg), columns=columns,
+    )
+    return offsets, shape
+
+
+def _graph(table: Table, names: tuple[str, ...]) -> Graph:
+    """``[formation.graph]``: ``edges`` (or a ``topology``) and ``pins``; Assumption 3 checked."""
+    index = {name: k for k, name in enumerate(names)}
+    if "edges" in table and "topology" in table:
+        raise table.error("topology", "give either edges or topology, not both")
+    if "topology" in table:
+        edges = _topology_edges(table, len(names))
+    else:
+        edges = _edge_list(table, index)
+    pins_table = table.table("pins", required=True)
+    pins = np.zeros(len(names))
+    for name in list(pins_table.keys()):
+        if name not in index:
+            raise pins_table.error(name, f"unknown vehicle (expected one of {', '.join(names)})")
+        pins[index[name]] = pins_table.number(name, within=NON_NEGATIVE)
+    table.finish()
+    if not np.any(pins > 0):
+        raise table.error("pins", "no follower is pinned to the leader (Assumption 3 needs at least one b_i > 0)")
+    lost = followers_without_leader_path(len(names), edges, pins)
+    if lost:
+        raise table.error(None, f"follower {names[lost[0]]!r} has no path to the leader (Assumption 3)")
+    return graph_from_edges(len(names), edges, pins)
+
+
+def _topology_edges(table: Table, count: int) -> list[tuple[int, int, float]]:
+    """Unit-weight edges of a named topology over the vehicles in file order."""
+    topology = table.string("topology", choices=TOPOLOGIES)
+    if topology == "path":
+        return [(k, k + 1, 1.0) for k in range(count - 1)]
+    if topology == "ring":
+        ring = [(k, (k + 1) % count, 1.0) for k in range(count)] if count > 2 else []
+        return ring or [(k, k + 1, 1.0) for k in range(count - 1)]
+    return [(i, j, 1.0) for i in range(count) for j in range(i + 1, count)]
+
+
+def _edge_list(table: Table, index: dict[str, int]) -> list[tuple[int, int, float]]:
+    """``edges = [["a", "b"], ["b", "c", 2.0]]``: name pairs, optional weight a_ij (default 1)."""
+    raw = table.raw("edges")
+    expected = 'an array of edges like [["a", "b"], ["b", "c", 2.0]]'
+    if not isinstance(raw, list):
+        raise table.error("edges", f"expected {expected}")
+    edges: list[tuple[int, int, float]] = []
+    seen: set[frozenset[int]] = set()
+    for k, edge in enumerate(raw):
+        field = f"edges[{k}]"
+        if not isinstance(edge, list) or len(edge) not in (2, 3) or not all(isinstance(e, str) for e in edge[:2]):
+            raise table.error(field, f"expected [\"a\", \"b\"] or [\"a\", \"b\", weight], got {edge!r}")
+        for end in edge[:2]:
+            if end not in index:
+                raise table.error(field, f"unknown vehicle {end!r} (expected one of {', '.join(index)})")
+        i, j = index[edge[0]], index[edge[1]]
+        if i == j:
+            raise table.error(field, f"self-loop on {edge[0]!r}: an edge joins two different vehicles")
+        if frozenset((i, j)) in seen:
+            raise table.error(field, f"duplicate edge {edge[0]!r}–{edge[1]!r} (edges are undirected)")
+        seen.add(frozenset((i, j)))
+        weight = table.check_number(field, edge[2], POSITIVE, what="a weight") if len(edge) == 3 else 1.0
+        edges.append((i, j, weight))
+    return edges
+
+
+def _leader(table: Table) -> Trajectory:
+    """``[leader]``: ``kind`` and that kind's parameters (docs/config.md)."""
+    kind = table.string("kind", choices=LEADER_KINDS)
+    duration_s = table.optional_number("duration_s", POSITIVE) if kind != "waypoints" else None
+    if kind == "hold":
+        trajectory: Trajectory = HoldTrajectory(table.vector3("position"), duration_s)
+    elif kind == "line":
+        trajectory = LineTrajectory(table.vector3("start"), table.vector3("velocity_mps"), duration_s)
+    elif kind == "circle":
+        trajectory = CircleTrajectory(
+            table.vector3("center"), table.number("radius_m", within=POSITIVE),
+            _angular_rate(table),
+            math.radians(table.number("phase_deg", 0.0)), duration_s,
+        )
+    elif kind == "lemniscate":
+        trajectory = LemniscateTrajectory(
+            table.vector3("center"), table.number("half_width_m", within=POSITIVE),
+            _angular_rate(table), math.radians(table.number("phase_deg", 0.0)), duration_s,
+        )
+    else:
+        trajectory = _waypoints(table)
+    table.finish()
+    return trajectory
+
+
+def _angular_rate(table: Table) -> float:
+    """``angular_rate_rad_s``: ω of a periodic leader, rad/s, non-zero (its sign sets the turn)."""
+    rate = table.number("angular_rate_rad_s")
+    if rate == 0.0:
+        raise table.error("angular_rate_rad_s", "expected a non-zero rate (use kind = \"hold\" to stay put)")
+    return rate
+
+
+def _waypoints(table: Table) -> WaypointTrajectory:
+    """``kind = "waypoints"``: ``points = [[x, y, z], ...]`` (≥ 2 distinct) and ``speed_mps``."""
+    raw = table.raw("points")
+    if not isinstance(raw, list) or len(raw) < 2:
+        raise table.error("points", "expected an array of at least 2 points [[x, y, z], ...]")
+    points = tuple(table.check_vector3(f"points[{k}]", p) for k, p in enumerate(raw))
+    speed = table.number("speed_mps", within=POSITIVE)
+    if len(set(points)) < 2:
+        raise table.error("points", "expected at least 2 distinct points")
+    return WaypointTrajectory(points, speed)
+
+
+def _gains(table: Table) -> ConsensusGains:
+    """``[control.gains]``: kp, kd, α1, α1' of (10); the laws' defaults (the paper's)."""
+    default = ConsensusGains()
+    gains = ConsensusGains(
+        kp=table.number("kp", default.kp, POSITIVE),
+        kd=table.number("kd", default.kd, POSITIVE),
+        alpha1=table.number("alpha1", default.alpha1, UNIT_OPEN),
+        alpha1_prime=table.number("alpha1_prime", default.alpha1_prime, Range(1.0, None, low_open=True)),
+    )
+    table.finish()
+    return gains
+
+
+def _yaw(table: Table) -> YawConfig:
+    """``[control.yaw]``: ``policy`` and, for ``fixed``, a compass ``heading_deg`` (0 North, 90 East)."""
+    policy = table.string("policy", "fixed", YAW_POLICIES)
+    heading_deg = table.number("heading_deg", 90.0, Range(-360.0, 360.0)) if policy == "fixed" else 90.0
+    table.finish()
+    return YawConfig(policy=policy, yaw_rad=math.remainder(math.radians(90.0 - heading_deg), 2 * math.pi))
+
+
+def _safety(table: Table) -> SafetyConfig:
+    """``[safety]``: geofence box (formation ENU), minimum altitude, maximum tilt and speed."""
+    fence_min = table.vector3("geofence_min_m", [-100.0, -100.0, -1.0])
+    fence_max = table.vector3("geofence_max_m", [100.0, 100.0, 50.0])
+    for axis, (low, high) in enumerate(zip(fence_min, fence_max)):
+        if low >= high:
+            raise table.error("geofence_max_m", f"expected each coordinate above geofence_min_m's, axis {'xyz'[axis]}: {high:g} <= {low:g}")
+    safety = SafetyConfig(
+        geofence_min_m=fence_min,
+        geofence_max_m=fence_max,
+        min_altitude_m=table.number("min_altitude_m", DEFAULT_MIN_ALTITUDE_M),
+        max_tilt_rad=math.radians(
+            table.number("max_tilt_deg", DEFAULT_SAFETY_MAX_TILT_DEG, Range(0.0, 180.0, low_open=True))
+        ),
+        max_speed_mps=table.number("max_speed_mps", DEFAULT_MAX_SPEED_MPS, POSITIVE),
+    )
+    table.finish()
+    return safety
+
+
+def _failsafe(table: Table) -> FailsafeConfig:
+    """``[failsafe]``: telemetry timeout and what to do with followers cut off from the leader."""
+    failsafe = FailsafeConfig(
+        telemetry_timeout_s=table.number("telemetry_timeout_s", DEFAULT_TELEMETRY_TIMEOUT_S, POSITIVE),
+        on_disconnect=table.string("on_disconnect", "repin", DISCONNECT_POLICIES),
+    )
+    table.finish()
+    return failsafe
+
+
+#: Samples per second of the leader trajectory when checking it against the safety limits.
+_SAFETY_SAMPLES_PER_S = 20.0
+#: Horizon checked for an unbounded trajectory, seconds (periodic ones repeat within it).
+_UNBOUNDED_CHECK_HORIZON_S = 600.0
+
+
+def _check_flight_fits_safety(
+    root: Table, leader: Trajectory, offsets: np.ndarray, takeoff_altitude_m: float,
+    duration_s: float | None, safety: SafetyConfig,
+) -> None:
+    """The planned formation p_d(t) + Δ_i − Δ̄ must stay in the geofence, above the minimum
+    altitude, and the leader's speed under the maximum speed; takeoff must be inside too."""
+    horizon = duration_s if duration_s is not None else _UNBOUNDED_CHECK_HORIZON_S
+    times = np.linspace(0.0, horizon, int(horizon * _SAFETY_SAMPLES_PER_S) + 2)
+    fence_min, fence_max = np.array(safety.geofence_min_m), np.array(safety.geofence_max_m)
+    centred = offsets - offsets.mean(axis=0)
+    if not fence_min[2] < takeoff_altitude_m < fence_max[2] or takeoff_altitude_m < safety.min_altitude_m:
+        raise root.error("mission.takeoff_altitude_m", "expected an altitude inside the geofence and above safety.min_altitude_m")
+    for t in times:
+        position, velocity, _ = leader.sample(float(t))
+        speed = float(np.linalg.norm(velocity))
+        if speed > safety.max_speed_mps:
+            raise root.error("leader", f"the leader moves at {speed:.3g} m/s at t = {t:.1f} s, above safety.max_speed_mps = {safety.max_speed_mps:g}")
+        targets = position + centred
+        outside = np.any((targets < fence_min) | (targets > fence_max), axis=1)
+        if outside.any():
+            raise root.error("leader", f"the formation leaves safety's geofence at t = {t:.1f} s (vehicle {int(np.argmax(outside))} at {np.round(targets[np.argmax(outside)], 2).tolist()})")
+        if np.any(targets[:, 2] < safety.min_altitude_m):
+            raise root.error("leader", f"the formation goes below safety.min_altitude_m = {safety.min_altitude_m:g} at t = {t:.1f} s")
+
+
+def check_connections_available(config: FlightConfig) -> None:
+    """Bind every distinct ``udpin`` address for a moment (shared URLs once) and check that every
+    serial device exists; raise UsageError naming the first vehicle and URL that fails."""
+    probed: set[ConnectionSpec] = set()
+    for k, vehicle in enumerate(config.vehicles):
+        spec = vehicle.connection
+        if spec in probed:
+            continue
+        probed.add(spec)
+        where = f"{config.source}: vehicles[{k}].url"
+        if spec.scheme == "udpin":
+            try:
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                    probe.bind(spec.address)
+            except OSError as error:
+                reason = "port in use" if error.errno == errno.EADDRINUSE else (error.strerror or str(error))
+                raise UsageError(f"{where}: {reason}: vehicle {vehicle.name!r} cannot listen on {vehicle.url}") from None
+        elif spec.scheme == "serial" and not Path(spec.device).exists():
+            raise UsageError(f"{where}: serial device {spec.device} does not exist (vehicle {vehicle.name!r})")

@@ -1,0 +1,187 @@
+"""Typed, range-checked reading of one TOML table, with one-line errors naming file and field.
+
+:class:`Table` wraps a parsed TOML table with its file and dotted path. Each read names the key,
+checks the type (booleans are never numbers; NaN and ±inf are never accepted), checks a
+:class:`Range`, and remembers the key; :meth:`Table.finish` then rejects every key that was not
+read, so a typo is an error instead of a silently ignored setting.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from ftf_offboard.errors import UsageError
+
+_MISSING = object()
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval for a number; each end may be open, closed or absent (None)."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def contains(self, value: float) -> bool:
+        """True when ``value`` lies in the interval."""
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        if self.high is not None and (value >= self.high if self.high_open else value > self.high):
+            return False
+        return True
+
+    def describe(self) -> str:
+        """The interval in words a person reads at once: "> 0", "in (0, 1)", "<= 255"."""
+        low, high = _number_text(self.low), _number_text(self.high)
+        if self.low is not None and self.high is not None:
+            return f"in {'(' if self.low_open else '['}{low}, {high}{')' if self.high_open else ']'}"
+        if self.low is not None:
+            return f"{'>' if self.low_open else '>='} {low}"
+        if self.high is not None:
+            return f"{'<' if self.high_open else '<='} {high}"
+        return "any value"
+
+
+def _number_text(value: float | None) -> str:
+    """``value`` without a trailing ``.0``."""
+    return "" if value is None else (f"{value:g}")
+
+
+POSITIVE = Range(0.0, None, low_open=True)
+NON_NEGATIVE = Range(0.0, None)
+UNIT_OPEN = Range(0.0, 1.0, low_open=True, high_open=True)
+UNIT_CLOSED = Range(0.0, 1.0)
+
+
+def _type_name(value: Any) -> str:
+    """The TOML name of a parsed value's type, for "got ..." in errors."""
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return f"the number {value!r}"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, dict):
+        return "a table"
+    return type(value).__name__
+
+
+class Table:
+    """One TOML table being read, by ``source`` (the file) and ``path`` (dotted, "" for the root)."""
+
+    def __init__(self, source: str, path: str, data: dict[str, Any]) -> None:
+        self.source = source
+        self.path = path
+        self._data = data
+        self._read: set[str] = set()
+
+    def field(self, key: str | None = None) -> str:
+        """The dotted name of ``key`` in this table (the table's own name without a key)."""
+        if key is None:
+            return self.path or "(top level)"
+        return f"{self.path}.{key}" if self.path else key
+
+    def error(self, key: str | None, message: str) -> UsageError:
+        """A one-line UsageError: ``FILE: FIELD: MESSAGE``."""
+        return UsageError(f"{self.source}: {self.field(key)}: {message}")
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._data
+
+    def keys(self) -> Iterator[str]:
+        """The keys present in the table, in file order."""
+        return iter(self._data)
+
+    def raw(self, key: str, default: Any = _MISSING) -> Any:
+        """The value of ``key`` as parsed, marking it read; a missing-field error without a default."""
+        self._read.add(key)
+        if key in self._data:
+            return self._data[key]
+        if default is _MISSING:
+            raise self.error(key, "missing field")
+        return default
+
+    def number(self, key: str, default: Any = _MISSING, within: Range = Range()) -> float:
+        """A finite number (integer or float) in ``within``."""
+        value = self.raw(key, default)
+        return self.check_number(key, value, within)
+
+    def optional_number(self, key: str, within: Range = Range()) -> float | None:
+        """A finite number in ``within``, or None when the key is absent."""
+        value = self.raw(key, None)
+        return None if value is None else self.check_number(key, value, within)
+
+    def check_number(self, key: str, value: Any, within: Range = Range(), what: str = "a number") -> float:
+        """``value`` as a float when it is a finite number in ``within``, else a UsageError."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(key, f"expected {what}, got {_type_name(value)}")
+        if not math.isfinite(value):
+            raise self.error(key, f"expected a finite number, got {value!r}")
+        if not within.contains(float(value)):
+            raise self.error(key, f"expected a number {within.describe()}, got {value!r}")
+        return float(value)
+
+    def integer(self, key: str, default: Any = _MISSING, within: Range = Range()) -> int:
+        """An integer in ``within``."""
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected an integer, got {_type_name(value)}")
+        if not within.contains(value):
+            raise self.error(key, f"expected an integer {within.describe()}, got {value!r}")
+        return value
+
+    def string(self, key: str, default: Any = _MISSING, choices: tuple[str, ...] | None = None) -> str:
+        """A string; one of ``choices`` when they are given."""
+        value = self.raw(key, default)
+        if not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {_type_name(value)}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def vector3(self, key: str, default: Any = _MISSING) -> tuple[float, float, float]:
+        """An array of three finite numbers."""
+        value = self.raw(key, default)
+        return self.check_vector3(key, value)
+
+    def optional_vector3(self, key: str) -> tuple[float, float, float] | None:
+        """An array of three finite numbers, or None when the key is absent."""
+        value = self.raw(key, None)
+        return None if value is None else self.check_vector3(key, value)
+
+    def check_vector3(self, key: str, value: Any) -> tuple[float, float, float]:
+        """``value`` as three floats, else a UsageError naming ``key``."""
+        if not isinstance(value, list) or len(value) != 3:
+            raise self.error(key, f"expected an array of 3 numbers [x, y, z], got {_type_name(value)}")
+        return tuple(self.check_number(key, v, what="an array of 3 numbers") for v in value)  # type: ignore[return-value]
+
+    def table(self, key: str, required: bool = False) -> Table:
+        """The sub-table ``key`` (an empty one when it is absent and not ``required``)."""
+        value = self.raw(key, _MISSING if required else {})
+        if not isinstance(value, dict):
+            raise self.error(key, f"expected a table, got {_type_name(value)}")
+        return Table(self.source, self.field(key), value)
+
+    def tables(self, key: str) -> list[Table]:
+        """The array of tables ``key`` (``[[key]]`` in TOML), at least one."""
+        value = self.raw(key)
+        if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
+            raise self.error(key, f"expected one or more [[{self.field(key)}]] tables")
+        return [Table(self.source, f"{self.field(key)}[{k}]", v) for k, v in enumerate(value)]
+
+    def finish(self) -> None:
+        """Raise on the first key that was never read: unknown keys are errors, not ignored."""
+        for key in self._data:
+            if key not in self._read:
+                known = sorted(self._read)
+                close = difflib.get_close_matches(key, known, n=1)
+                hint = f"did you mean '{close[0]}'?" if close else f"expected one of: {', '.join(known)}"
+                raise self.error(key, f"unknown key ({hint})")
