@@ -1,0 +1,233 @@
+"""``ftf-offboard check CONFIG.toml``: validate a config and print what it describes.
+
+Nothing connects. The report lists the vehicles, the graph (connected? who hears the leader?),
+the offsets Δ_i, the gains, the limits and the settling times: the paper's bound (25) for the
+vehicles' observer where one exists, and, for the consensus law (10), whose fixed settling
+time T* the paper proves but gives no formula for, a *measured* convergence time of (10) on a
+double-integrator model sampled at the control rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from collections.abc import Iterator
+
+import numpy as np
+
+from ftf_offboard.config import FlightConfig, VehicleConfig, load_config
+from ftf_offboard.laws import (
+    ActuatorLimits,
+    ObserverGains,
+    consensus_acceleration,
+    limit_acceleration,
+    observer_settling_bound,
+)
+from ftf_offboard.metrics import convergence_time, formation_error_norms
+from ftf_offboard.model import PAPER_DISTURBANCE_RATE_BOUND_NMPS, QuadrotorParams
+
+DEFAULT_THRESHOLD_M = 0.05
+"""Formation error ‖e_i‖ below which a vehicle counts as converged, metres."""
+DEFAULT_HORIZON_S = 60.0
+"""Length of the measurement run, seconds."""
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Declare ``check``'s arguments."""
+    parser.add_argument("config", help="the TOML flight config to check")
+    parser.add_argument(
+        "--offline", action="store_true",
+        help="skip the checks that touch this machine (binding udpin ports, serial devices)",
+    )
+    parser.add_argument(
+        "--threshold", type=float, default=DEFAULT_THRESHOLD_M, metavar="M",
+        help=f"formation error for the measured convergence time, metres (default {DEFAULT_THRESHOLD_M})",
+    )
+    parser.add_argument(
+        "--horizon", type=float, default=DEFAULT_HORIZON_S, metavar="S",
+        help=f"length of the measurement run, seconds (default {DEFAULT_HORIZON_S:g})",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate ``args.config`` (UsageError on the first problem) and print the report."""
+    config = load_config(args.config, probe_ports=not args.offline)
+    for line in report_lines(config, threshold_m=args.threshold, horizon_s=args.horizon):
+        print(line)
+    return 0
+
+
+def initial_positions(config: FlightConfig) -> tuple[np.ndarray, str]:
+    """Start of the measurement run and how it was chosen, (n, 3) ENU metres.
+
+    Each vehicle at its takeoff point when every vehicle's ``origin_enu_m`` is configured,
+    otherwise all of them at (0, 0, takeoff altitude): the start is then unknown until the
+    vehicles connect, and one common point is the case where every offset is fully wrong.
+    """
+    climb = np.array([0.0, 0.0, config.takeoff_altitude_m])
+    origins = [v.origin_enu_m for v in config.vehicles]
+    if all(o is not None for o in origins):
+        return np.array(origins, dtype=float) + climb, "at rest at each vehicle's takeoff point"
+    return np.tile(climb, (len(config.vehicles), 1)), "at rest, all at (0, 0, takeoff altitude)"
+
+
+def _limited(mu: np.ndarray, vehicles: tuple[VehicleConfig, ...]) -> np.ndarray:
+    """μ saturated with each vehicle's own actuator limits (one call per distinct limits)."""
+    out = np.empty_like(mu)
+    groups: dict[ActuatorLimits, list[int]] = {}
+    for k, vehicle in enumerate(vehicles):
+        groups.setdefault(vehicle.actuator_limits, []).append(k)
+    for limits, rows in groups.items():
+        out[rows] = limit_acceleration(mu[rows], limits)
+    return out
+
+
+def measured_convergence_time(
+    config: FlightConfig, start: np.ndarray, threshold_m: float, horizon_s: float, saturate: bool
+) -> float | None:
+    """Convergence time of (10) on p̈_i = μ_i, μ held over each control period (exact
+    zero-order-hold integration at ``control_rate_hz``), from rest at ``start``.
+
+    Returns the time after which max_i ‖e_i‖ (11) stays below ``threshold_m`` until
+    ``horizon_s``, or None. ``saturate`` applies each vehicle's actuator limits to μ.
+    """
+    dt = 1.0 / config.control_rate_hz
+    steps = int(math.ceil(horizon_s / dt))
+    positions, velocities = start.astype(float).copy(), np.zeros_like(start, dtype=float)
+    times, errors = np.empty(steps + 1), np.empty(steps + 1)
+    for k in range(steps + 1):
+        t = k * dt
+        leader_p, leader_v, leader_a = config.leader.sample(t)
+        times[k] = t
+        errors[k] = formation_error_norms(positions, config.offsets, leader_p).max()
+        mu = consensus_acceleration(
+            positions, velocities, config.graph, config.offsets, leader_p, leader_v, leader_a,
+            config.gains, config.scheme,
+        )
+        if saturate:
+            mu = _limited(mu, config.vehicles)
+        positions = positions + velocities * dt + 0.5 * mu * dt * dt
+        velocities = velocities + mu * dt
+    return convergence_time(times, errors, threshold_m)
+
+
+def _vector(v: np.ndarray | tuple[float, ...]) -> str:
+    """A 3-vector as ``(+x.xxx, +y.yyy, +z.zzz)``, with −0 shown as +0."""
+    return "(" + ", ".join(f"{c + 0.0:+.3f}" for c in np.round(np.asarray(v, dtype=float), 9)) + ")"
+
+
+def _vehicle_lines(config: FlightConfig) -> Iterator[str]:
+    """One line per vehicle: link, ids, thrust and tilt, frame origin."""
+    yield f"vehicles ({len(config.vehicles)}):"
+    for v in config.vehicles:
+        origin = _vector(v.origin_enu_m) if v.origin_enu_m is not None else "measured at connect (GPS)"
+        limits = v.actuator_limits
+        yield (
+            f"  {v.name}: {v.url} sysid {v.system_id} compid {v.component_id} {v.autopilot}; "
+            f"thrust hover {v.hover_thrust:g} in [{v.min_thrust:g}, {v.max_thrust:g}]; "
+            f"μ limits: tilt {math.degrees(limits.max_tilt_rad):.1f}°, |μ+g| ≤ {limits.max_accel_mps2:.3g} m/s², "
+            f"μz+g ≥ {limits.min_vertical_accel_mps2:.3g} m/s²; local origin {origin}"
+        )
+
+
+def _graph_lines(config: FlightConfig) -> Iterator[str]:
+    """The follower graph: connectivity, leader pins, edges, neighbours."""
+    graph, names = config.graph, config.names
+    components = len(np.unique(graph.components())) if graph.n else 0
+    connected = "yes" if graph.is_connected() else f"no ({components} components, each with a pinned follower)"
+    yield f"graph: {graph.n} followers, {graph.edges_i.size} edges; connected: {connected}"
+    pinned = [f"{names[k]} (b={graph.pins[k]:g})" for k in np.flatnonzero(graph.pins > 0)]
+    yield f"  sees the leader (b_i > 0): {', '.join(pinned)}"
+    yield "  every follower has a path to the leader: yes (Assumption 3)"
+    edges = [
+        f"{names[i]}–{names[j]} (a={w:g})" for i, j, w in zip(graph.edges_i, graph.edges_j, graph.weights)
+    ]
+    yield f"  edges: {', '.join(edges) if edges else 'none'}"
+    for k, name in enumerate(names):
+        neighbours = ", ".join(names[j] for j in graph.neighbours(k)) or "none"
+        yield f"  {name}: neighbours {neighbours}"
+
+
+def _describe(leader: object) -> str:
+    """A trajectory's kind and parameters, numbers in short form."""
+    def text(value: object) -> str:
+        if isinstance(value, float):
+            return f"{value:.6g}"
+        if isinstance(value, tuple):
+            return "(" + ", ".join(text(v) for v in value) + ")"
+        return "unbounded" if value is None else str(value)
+
+    fields = ", ".join(f"{f.name} {text(getattr(leader, f.name))}" for f in dataclasses.fields(leader) if f.repr)
+    return f"{type(leader).__name__}: {fields}"
+
+
+def _formation_lines(config: FlightConfig) -> Iterator[str]:
+    """The offsets Δ_i and the leader."""
+    yield f"formation: {config.formation_shape}; offsets Δ_i (ENU m, x East, y North, z Up):"
+    for name, offset in zip(config.names, config.offsets):
+        yield f"  {name}: {_vector(offset)}"
+    yield f"leader: {_describe(config.leader)}"
+    flight = "until Ctrl-C" if config.duration_s is None else f"{config.duration_s:g} s"
+    yield f"mission: takeoff to {config.takeoff_altitude_m:g} m, formation flight {flight}, logs in {config.log_dir}/"
+
+
+def _control_lines(config: FlightConfig) -> Iterator[str]:
+    """Scheme, rate, gains and exponents, yaw, safety, failsafe."""
+    g = config.gains
+    yield f"control: scheme {config.scheme} at {config.control_rate_hz:g} Hz"
+    yield (
+        f"  gains (10): kp {g.kp:g}, kd {g.kd:g}, α1 {g.alpha1:g}, α2 {g.alpha2:.4g}, "
+        f"α1' {g.alpha1_prime:g}, α2' {g.alpha2_prime:.4g}"
+    )
+    yaw = config.yaw
+    yaw_text = f"fixed, ψ_d = {math.degrees(yaw.yaw_rad):g}° ENU" if yaw.policy == "fixed" else yaw.policy
+    yield f"  yaw: {yaw_text}"
+    s = config.safety
+    yield (
+        f"safety: geofence {_vector(s.geofence_min_m)} to {_vector(s.geofence_max_m)} m, "
+        f"min altitude {s.min_altitude_m:g} m, max tilt {math.degrees(s.max_tilt_rad):g}°, "
+        f"max speed {s.max_speed_mps:g} m/s"
+    )
+    f = config.failsafe
+    yield f"failsafe: telemetry stale after {f.telemetry_timeout_s:g} s; cut-off followers: {f.on_disconnect}"
+
+
+def _settling_lines(config: FlightConfig, threshold_m: float, horizon_s: float) -> Iterator[str]:
+    """What the theory bounds, and what it does not (measured instead, and labelled so)."""
+    start, how = initial_positions(config)
+    leader_start = config.leader.sample(0.0)[0]
+    spread = float(np.abs(start - leader_start).sum())
+    yield "settling times:"
+    yield (
+        "  consensus (10), Theorem 1: settles by a fixed time T* independent of the initial state; "
+        "the paper gives no closed-form T* for (10), so none is printed."
+    )
+    yield (
+        f"  MEASURED, not a bound: (10) on a double integrator at {config.control_rate_hz:g} Hz, "
+        f"{how}, X(0) = {spread:.3g} m, until max ‖e_i‖ < {threshold_m:g} m within {horizon_s:g} s:"
+    )
+    for label, saturate in (("the law alone", False), ("with each vehicle's μ limits", True)):
+        t = measured_convergence_time(config, start, threshold_m, horizon_s, saturate)
+        yield f"    {label}: " + (f"{t:.2f} s" if t is not None else f"not converged within {horizon_s:g} s")
+    gains = ObserverGains()
+    params = QuadrotorParams()
+    rate_bound = float(np.max(PAPER_DISTURBANCE_RATE_BOUND_NMPS / np.asarray(params.inertia)))
+    bound = observer_settling_bound(gains, rate_bound)
+    yield (
+        f"  disturbance observer (24), on the vehicle (built-in simulator's firmware, gains ρ1 {gains.rho1:g}, "
+        f"ρ2 {gains.rho2:g}, ρ3 {gains.rho3:g}, α {gains.alpha:g}; Table 1 disturbances, L2 = {rate_bound:.4g} rad/s³): "
+        f"T_f ≤ {bound:.3g} s (bound (25), as reconstructed in docs)"
+    )
+    yield "  attitude loop (27): fixed-time by Theorem 2, no closed-form bound in the paper; PX4 vehicles use their own controller."
+
+
+def report_lines(config: FlightConfig, threshold_m: float = DEFAULT_THRESHOLD_M,
+                 horizon_s: float = DEFAULT_HORIZON_S) -> Iterator[str]:
+    """The whole ``check`` report, line by line."""
+    yield f"{config.source}: valid"
+    yield from _vehicle_lines(config)
+    yield from _graph_lines(config)
+    yield from _formation_lines(config)
+    yield from _control_lines(config)
+    yield from _settling_lines(config, threshold_m, horizon_s)
