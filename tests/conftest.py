@@ -107,3 +107,49 @@ def children() -> Iterator[ChildProcesses]:
         yield group
     finally:
         group.stop_all()
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (the kernel's pick, never 14540–14550)."""
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind((_LOCALHOST, 0))
+            port = s.getsockname()[1]
+        if port not in _PX4_FIXED_PORTS:
+            return port
+
+
+@pytest.fixture
+def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> Iterator[tuple[str, int]]:
+    """A real mosquitto broker on a free port of 127.0.0.1, stopped after the test.
+
+    Fails (never skips) when mosquitto is missing: CI installs Debian's ``mosquitto``.
+    """
+    import shutil
+    import time
+
+    binary = shutil.which("mosquitto") or ("/usr/sbin/mosquitto" if os.path.exists("/usr/sbin/mosquitto") else None)
+    if binary is None:
+        pytest.fail("mosquitto is not installed: apt-get install mosquitto (CI's .ci/run does)")
+    port = free_tcp_port()
+    config = os.path.join(os.fspath(tmp_path), "mosquitto.conf")
+    with open(config, "w", encoding="utf-8") as f:
+        f.write(f"listener {port} {_LOCALHOST}\nallow_anonymous true\npersistence false\n")
+    log_file = open(os.path.join(os.fspath(tmp_path), "mosquitto.log"), "w", encoding="utf-8")  # noqa: SIM115
+    broker = children.start([binary, "-c", config], stdout=log_file, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        if broker.poll() is not None:
+            pytest.fail(f"mosquitto exited with code {broker.returncode}; see {log_file.name}")
+        try:
+            with socket.create_connection((_LOCALHOST, port), timeout=0.2):
+                break
+        except OSError:
+            time.sleep(0.05)
+    else:
+        pytest.fail(f"mosquitto did not listen on {_LOCALHOST}:{port}")
+    try:
+        yield _LOCALHOST, port
+    finally:
+        children.stop_all()
+        log_file.close()

@@ -1,0 +1,126 @@
+"""Distributed mode: one agent per vehicle computes its own law (10) from its neighbours' states.
+
+Law (10) is distributed: follower i needs its own state, its neighbours' states and, where
+b_i > 0, the leader's trajectory. :func:`agent_acceleration` evaluates exactly row i of
+:func:`ftf_offboard.laws.consensus_acceleration` on the local star graph {i} ∪ N_i, so the
+distributed and centralized laws are the same function. :class:`NeighbourStates` keeps the
+latest state heard from each neighbour over MQTT and forgets stale ones, which the agent then
+leaves out of its sum (the graph without that edge).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ftf_offboard.bus.payloads import VehicleStatePayload
+from ftf_offboard.laws import ConsensusGains, Graph, consensus_acceleration
+
+LeaderSample = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """What one vehicle's agent knows of the formation.
+
+    Attributes:
+        name: this vehicle's name.
+        neighbour_weights: a_ij of each neighbour j, by name.
+        pin: b_i, this vehicle's leader pinning weight (0 when it does not see the leader).
+        offsets: Δ_k of every vehicle of the formation, by name, (3,) metres ENU; every agent
+            needs the mean Δ̄ of (11), and its neighbours' Δ_j.
+        gains: the law's gains and exponents.
+        scheme: ``fixed_time`` (10), ``finite_time`` or ``linear``.
+    """
+
+    name: str
+    neighbour_weights: Mapping[str, float]
+    pin: float
+    offsets: Mapping[str, np.ndarray]
+    gains: ConsensusGains = field(default_factory=ConsensusGains)
+    scheme: str = "fixed_time"
+
+    def __post_init__(self) -> None:
+        missing = [n for n in (self.name, *self.neighbour_weights) if n not in self.offsets]
+        if missing:
+            raise ValueError(f"agent {self.name!r}: no offset for {', '.join(missing)}")
+
+    @property
+    def mean_offset(self) -> np.ndarray:
+        """Δ̄ = (1/n) Σ_k Δ_k over the whole formation, (3,) metres."""
+        return np.mean([np.asarray(v, dtype=float) for v in self.offsets.values()], axis=0)
+
+
+def agent_acceleration(
+    spec: AgentSpec,
+    own_position: np.ndarray,
+    own_velocity: np.ndarray,
+    neighbours: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    leader: LeaderSample,
+) -> np.ndarray:
+    """μ_i of law (10) for this agent's vehicle, (3,) m/s², from the neighbours it has heard.
+
+    ``neighbours`` maps a neighbour's name to its (position, velocity), (3,) each; neighbours
+    absent from it are left out of the sum. The law runs on the star graph {i} ∪ heard
+    neighbours; its tracking error (11) uses the local mean of the offsets, so the leader is
+    shifted by (local mean − Δ̄) to give exactly the e_i of the whole formation.
+    """
+    names = [spec.name, *[n for n in spec.neighbour_weights if n in neighbours]]
+    positions = np.array([own_position, *[neighbours[n][0] for n in names[1:]]], dtype=float)
+    velocities = np.array([own_velocity, *[neighbours[n][1] for n in names[1:]]], dtype=float)
+    offsets = np.array([spec.offsets[n] for n in names], dtype=float)
+    k = len(names) - 1
+    graph = Graph(
+        edges_i=np.zeros(k, dtype=int),
+        edges_j=np.arange(1, k + 1),
+        weights=np.array([spec.neighbour_weights[n] for n in names[1:]], dtype=float),
+        pins=np.array([spec.pin] + [0.0] * k),
+    )
+    leader_position, leader_velocity, leader_acceleration = leader
+    shifted_leader = np.asarray(leader_position, dtype=float) + offsets.mean(axis=0) - spec.mean_offset
+    mu = consensus_acceleration(
+        positions, velocities, graph, offsets, shifted_leader, leader_velocity, leader_acceleration, spec.gains, spec.scheme
+    )
+    return mu[0]
+
+
+class NeighbourStates:
+    """The latest state heard from each neighbour, dropped once older than ``stale_after_s``.
+
+    Ages are measured on ``clock`` (monotonic wall time by default), at reception.
+    """
+
+    def __init__(self, spec: AgentSpec, stale_after_s: float = 0.5, clock: Callable[[], float] = time.monotonic) -> None:
+        self.spec = spec
+        self.stale_after_s = stale_after_s
+        self._clock = clock
+        self._latest: dict[str, tuple[VehicleStatePayload, float]] = {}
+
+    def update(self, state: VehicleStatePayload) -> bool:
+        """Record a received state; False (ignored) for vehicles that are not neighbours, or
+        for states older than the one already held."""
+        if state.name not in self.spec.neighbour_weights:
+            return False
+        held = self._latest.get(state.name)
+        if held is not None and held[0].time_s > state.time_s:
+            return False
+        self._latest[state.name] = (state, self._clock())
+        return True
+
+    def fresh(self) -> dict[str, VehicleStatePayload]:
+        """Neighbours heard within ``stale_after_s`` that are still flying in formation."""
+        now = self._clock()
+        return {
+            name: state
+            for name, (state, received) in self._latest.items()
+            if now - received <= self.stale_after_s and state.in_formation
+        }
+
+    def all_at_least(self, time_s: float) -> bool:
+        """True when every neighbour has reported a state stamped at ``time_s`` or later."""
+        return all(
+            name in self._latest and self._latest[name][0].time_s >= time_s - 1e-9 for name in self.spec.neighbour_weights
+        )

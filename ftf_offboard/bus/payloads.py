@@ -1,0 +1,142 @@
+"""JSON payloads on the MQTT bus, validated: a bad payload is one ``PayloadError`` line naming
+the topic and the field, never a traceback and never a crash of the receiver."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+COMMANDS = ("land", "leave", "hold")
+"""Commands the supervisor takes: ``land`` (every vehicle, or the one named), ``leave`` (the
+named vehicle leaves the formation and lands), ``hold`` (the leader stops where it is)."""
+
+MAX_PAYLOAD_BYTES = 65536
+"""Larger payloads are refused unread."""
+
+
+class PayloadError(ValueError):
+    """A payload that cannot be used; the message names the topic and the field."""
+
+
+@dataclass(frozen=True)
+class VehicleStatePayload:
+    """One vehicle's state in the formation frame.
+
+    Attributes:
+        name: vehicle name from the config.
+        time_s: the sender's clock, seconds (the supervisor's or agent's control clock).
+        position_enu: (3,) metres, formation ENU frame.
+        velocity_enu: (3,) m/s.
+        yaw_rad: heading in ENU (from East, counter-clockwise), radians.
+        mode: flight mode label as the autopilot reports it (``OFFBOARD``, ``AUTO.LAND``…).
+        armed: armed state.
+        in_formation: whether the vehicle is currently flown by the consensus law.
+    """
+
+    name: str
+    time_s: float
+    position_enu: np.ndarray
+    velocity_enu: np.ndarray
+    yaw_rad: float = 0.0
+    mode: str = ""
+    armed: bool = False
+    in_formation: bool = True
+
+
+@dataclass(frozen=True)
+class CommandPayload:
+    """A command for the supervisor: one of :data:`COMMANDS`, optionally for one vehicle."""
+
+    command: str
+    vehicle: str | None = None
+
+
+def _load(topic: str, payload: bytes | bytearray | str) -> dict[str, Any]:
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise PayloadError(f"mqtt {topic}: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        data = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise PayloadError(f"mqtt {topic}: payload is not JSON ({error.__class__.__name__}: {error})") from None
+    if not isinstance(data, dict):
+        raise PayloadError(f"mqtt {topic}: payload must be a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _field(topic: str, data: dict[str, Any], name: str, kind: type, required: bool = True, default: Any = None) -> Any:
+    if name not in data:
+        if required:
+            raise PayloadError(f"mqtt {topic}: field '{name}' is missing")
+        return default
+    value = data[name]
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise PayloadError(f"mqtt {topic}: field '{name}' must be a finite number, got {value!r}")
+        return float(value)
+    if not isinstance(value, kind):
+        raise PayloadError(f"mqtt {topic}: field '{name}' must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def _vector(topic: str, data: dict[str, Any], name: str) -> np.ndarray:
+    value = data.get(name)
+    if (
+        not isinstance(value, list)
+        or len(value) != 3
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value)
+    ):
+        raise PayloadError(f"mqtt {topic}: field '{name}' must be a list of 3 finite numbers, got {value!r}")
+    return np.asarray(value, dtype=float)
+
+
+def encode_state(state: VehicleStatePayload) -> bytes:
+    """JSON bytes of a vehicle state."""
+    return json.dumps(
+        {
+            "name": state.name,
+            "t": round(float(state.time_s), 6),
+            "p": [round(float(x), 6) for x in state.position_enu],
+            "v": [round(float(x), 6) for x in state.velocity_enu],
+            "yaw": round(float(state.yaw_rad), 6),
+            "mode": state.mode,
+            "armed": bool(state.armed),
+            "in_formation": bool(state.in_formation),
+        },
+        separators=(",", ":"),
+    ).encode()
+
+
+def decode_state(topic: str, payload: bytes | bytearray | str) -> VehicleStatePayload:
+    """Parse and validate a vehicle state payload received on ``topic``."""
+    data = _load(topic, payload)
+    return VehicleStatePayload(
+        name=_field(topic, data, "name", str),
+        time_s=_field(topic, data, "t", float),
+        position_enu=_vector(topic, data, "p"),
+        velocity_enu=_vector(topic, data, "v"),
+        yaw_rad=_field(topic, data, "yaw", float, required=False, default=0.0),
+        mode=_field(topic, data, "mode", str, required=False, default=""),
+        armed=_field(topic, data, "armed", bool, required=False, default=False),
+        in_formation=_field(topic, data, "in_formation", bool, required=False, default=True),
+    )
+
+
+def decode_command(topic: str, payload: bytes | bytearray | str, vehicles: tuple[str, ...] | None = None) -> CommandPayload:
+    """Parse and validate a command; ``vehicles`` (names in the config) checks the target."""
+    data = _load(topic, payload)
+    command = _field(topic, data, "command", str)
+    if command not in COMMANDS:
+        raise PayloadError(f"mqtt {topic}: field 'command' must be one of {', '.join(COMMANDS)}, got {command!r}")
+    vehicle = _field(topic, data, "vehicle", str, required=False)
+    if command == "leave" and vehicle is None:
+        raise PayloadError(f"mqtt {topic}: command 'leave' needs field 'vehicle'")
+    if vehicle is not None and vehicles is not None and vehicle not in vehicles:
+        raise PayloadError(f"mqtt {topic}: field 'vehicle' names no vehicle of this formation: {vehicle!r}")
+    unknown = set(data) - {"command", "vehicle"}
+    if unknown:
+        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
+    return CommandPayload(command=command, vehicle=vehicle)

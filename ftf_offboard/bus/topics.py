@@ -1,0 +1,57 @@
+"""The MQTT topic names of one fleet, in one place."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+_FORBIDDEN_IN_LEVEL = set("/+#\0")
+
+
+def _check_level(kind: str, value: str) -> str:
+    if not value or _FORBIDDEN_IN_LEVEL & set(value):
+        raise ValueError(f"MQTT {kind} {value!r}: must be non-empty without '/', '+', '#'")
+    return value
+
+
+@dataclass(frozen=True)
+class Topics:
+    """Topic names under ``{prefix}/{fleet}``."""
+
+    fleet: str
+    prefix: str = "ftf"
+
+    def __post_init__(self) -> None:
+        _check_level("fleet name", self.fleet)
+        _check_level("topic prefix", self.prefix)
+
+    @property
+    def root(self) -> str:
+        """``{prefix}/{fleet}``."""
+        return f"{self.prefix}/{self.fleet}"
+
+    def state(self, vehicle: str) -> str:
+        """Where vehicle ``vehicle`` (or its agent) publishes its state."""
+        return f"{self.root}/vehicles/{_check_level('vehicle name', vehicle)}/state"
+
+    @property
+    def all_states(self) -> str:
+        """Wildcard subscription for every vehicle's state."""
+        return f"{self.root}/vehicles/+/state"
+
+    @property
+    def status(self) -> str:
+        """Where the supervisor publishes its phase and formation error."""
+        return f"{self.root}/status"
+
+    @property
+    def commands(self) -> str:
+        """Where operators publish commands for the supervisor."""
+        return f"{self.root}/commands"
+
+    def vehicle_of_state_topic(self, topic: str) -> str | None:
+        """The vehicle name in a state topic of this fleet, or None for any other topic."""
+        head, tail = f"{self.root}/vehicles/", "/state"
+        if topic.startswith(head) and topic.endswith(tail):
+            name = topic[len(head) : -len(tail)]
+            return name if name and "/" not in name else None
+        return None

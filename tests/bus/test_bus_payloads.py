@@ -1,0 +1,64 @@
+"""MQTT payloads and topics: round trips and one-line errors naming topic and field."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ftf_offboard.bus import PayloadError, Topics, VehicleStatePayload, decode_command, decode_state, encode_state
+from ftf_offboard.bus.bridge import BrokerAddress, parse_broker_url
+
+
+def test_state_round_trip() -> None:
+    state = VehicleStatePayload("a", 1.25, np.array([1.0, -2.0, 3.5]), np.array([0.1, 0.0, -0.2]), 0.3, "OFFBOARD", True, False)
+    back = decode_state("t", encode_state(state))
+    assert back.name == "a" and back.time_s == 1.25 and back.mode == "OFFBOARD" and back.armed and not back.in_formation
+    np.testing.assert_allclose(back.position_enu, state.position_enu)
+    np.testing.assert_allclose(back.velocity_enu, state.velocity_enu)
+
+
+@pytest.mark.parametrize(
+    ("payload", "message"),
+    [
+        (b"\xff\xfe", "payload is not JSON"),
+        (b"[1, 2]", "must be a JSON object"),
+        (b'{"t": 1, "p": [0,0,0], "v": [0,0,0]}', "field 'name' is missing"),
+        (b'{"name": "a", "t": 1, "p": [0,0], "v": [0,0,0]}', "field 'p' must be a list of 3 finite numbers"),
+        (b'{"name": "a", "t": NaN, "p": [0,0,0], "v": [0,0,0]}', "field 't' must be a finite number"),
+        (b'{"name": "a", "t": 1, "p": [0,0,0], "v": [0,"x",0]}', "field 'v' must be a list of 3 finite numbers"),
+    ],
+)
+def test_bad_state_payloads(payload: bytes, message: str) -> None:
+    with pytest.raises(PayloadError, match=message) as info:
+        decode_state("ftf/x/vehicles/a/state", payload)
+    assert str(info.value).startswith("mqtt ftf/x/vehicles/a/state: ") and "\n" not in str(info.value)
+
+
+def test_commands_validate_against_the_formation() -> None:
+    assert decode_command("c", b'{"command": "land"}', ("a", "b")).vehicle is None
+    assert decode_command("c", b'{"command": "leave", "vehicle": "b"}', ("a", "b")).vehicle == "b"
+    for payload, message in [
+        (b'{"command": "flip"}', "must be one of land, leave, hold"),
+        (b'{"command": "leave"}', "needs field 'vehicle'"),
+        (b'{"command": "land", "vehicle": "z"}', "names no vehicle"),
+        (b'{"command": "land", "speed": 3}', "unknown field"),
+        (b'{"command": 3}', "field 'command' must be str"),
+    ]:
+        with pytest.raises(PayloadError, match=message):
+            decode_command("c", payload, ("a", "b"))
+
+
+def test_topics() -> None:
+    topics = Topics("lab")
+    assert topics.state("a") == "ftf/lab/vehicles/a/state"
+    assert topics.vehicle_of_state_topic("ftf/lab/vehicles/a/state") == "a"
+    assert topics.vehicle_of_state_topic("ftf/other/vehicles/a/state") is None
+    with pytest.raises(ValueError, match="fleet name"):
+        Topics("a/b")
+
+
+def test_broker_urls() -> None:
+    assert parse_broker_url("mqtt://127.0.0.1:1884") == BrokerAddress("127.0.0.1", 1884)
+    assert parse_broker_url("mqtt://broker") == BrokerAddress("broker", 1883)
+    with pytest.raises(ValueError, match="expected mqtt://HOST"):
+        parse_broker_url("tcp://x:1")
