@@ -389,14 +389,13 @@ def _graph(table: Table, names: tuple[str, ...]) -> Graph:
 
 
 def _topology_edges(table: Table, count: int) -> list[tuple[int, int, float]]:
-    """Unit-weight edges of a named topology over the vehicles in file order."""
+    """Unit-weight edges of a named topology over the vehicles in file order (a ring of 2 is a path)."""
     topology = table.string("topology", choices=TOPOLOGIES)
-    if topology == "path":
-        return [(k, k + 1, 1.0) for k in range(count - 1)]
-    if topology == "ring":
-        ring = [(k, (k + 1) % count, 1.0) for k in range(count)] if count > 2 else []
-        return ring or [(k, k + 1, 1.0) for k in range(count - 1)]
-    return [(i, j, 1.0) for i in range(count) for j in range(i + 1, count)]
+    if topology == "complete":
+        return [(i, j, 1.0) for i in range(count) for j in range(i + 1, count)]
+    if topology == "ring" and count > 2:
+        return [(k, (k + 1) % count, 1.0) for k in range(count)]
+    return [(k, k + 1, 1.0) for k in range(count - 1)]
 
 
 def _edge_list(table: Table, index: dict[str, int]) -> list[tuple[int, int, float]]:

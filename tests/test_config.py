@@ -1,0 +1,255 @@
+"""Config loading: a valid file's dataclasses, and a table of bad files, each with its one-line
+error, checked through load_config and through the real CLI (exit code 2, no traceback)."""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import free_udp_port_block
+from ftf_offboard.config import load_config
+from ftf_offboard.errors import UsageError
+
+BASE = """\
+[mission]
+takeoff_altitude_m = 2.0
+duration_s = 30.0
+
+[[vehicles]]
+name = "a"
+url = "udpin://127.0.0.1:{port}"
+system_id = 1
+
+[[vehicles]]
+name = "b"
+url = "udpin://127.0.0.1:{port}"
+system_id = 2
+hover_thrust = 0.4
+
+[[vehicles]]
+name = "c"
+url = "udpout://127.0.0.1:{port2}"
+system_id = 3
+origin_enu_m = [1.0, -2.0, 0.0]
+
+[formation]
+shape = "polygon"
+radius_m = 1.0
+
+[formation.graph]
+edges = [["a", "b"], ["b", "c", 2.0]]
+pins = {{ a = 1.0 }}
+
+[leader]
+kind = "circle"
+center = [0.0, 0.0, 5.0]
+radius_m = 5.0
+angular_rate_rad_s = -0.2
+phase_deg = 90.0
+
+[control.gains]
+kp = 3.5
+"""
+
+
+@pytest.fixture
+def ports() -> dict[str, int]:
+    base = free_udp_port_block(2)
+    return {"port": base, "port2": base + 1}
+
+
+def write(tmp_path: Path, text: str, name: str = "flight.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def base_text(ports: dict[str, int]) -> str:
+    return BASE.format(**ports)
+
+
+def test_valid_config_loads_into_dataclasses(tmp_path: Path, ports: dict[str, int]) -> None:
+    config = load_config(write(tmp_path, base_text(ports)))
+    assert config.names == ("a", "b", "c")
+    assert [v.system_id for v in config.vehicles] == [1, 2, 3]
+    assert config.vehicles[0].connection == config.vehicles[1].connection
+    assert config.vehicles[2].connection.scheme == "udpout"
+    assert config.vehicles[2].origin_enu_m == (1.0, -2.0, 0.0)
+    assert config.vehicles[0].origin_enu_m is None
+    np.testing.assert_allclose(config.offsets[0], [0.0, 1.0, 0.0], atol=1e-12)
+    assert config.graph.edges_i.tolist() == [0, 1] and config.graph.weights.tolist() == [1.0, 2.0]
+    assert config.graph.pins.tolist() == [1.0, 0.0, 0.0]
+    np.testing.assert_allclose(config.leader.sample(0.0)[0], [0.0, 5.0, 5.0], atol=1e-12)
+    assert config.gains.kp == 3.5 and config.gains.kd == 4.5 and config.gains.alpha1 == 0.75
+    assert config.scheme == "fixed_time" and config.control_rate_hz == 50.0
+    assert config.duration_s == 30.0 and config.takeoff_altitude_m == 2.0
+    assert config.failsafe.telemetry_timeout_s == 0.5 and config.failsafe.on_disconnect == "repin"
+    assert config.yaw.policy == "fixed" and config.yaw.yaw_rad == 0.0
+    assert config.origin is None
+
+
+def test_thrust_range_tightens_each_vehicles_acceleration_limits(tmp_path: Path, ports: dict[str, int]) -> None:
+    config = load_config(write(tmp_path, base_text(ports)))
+    a, b = config.vehicles[0].actuator_limits, config.vehicles[1].actuator_limits
+    assert a.max_accel_mps2 == pytest.approx(2 * 9.81)
+    assert b.max_accel_mps2 == pytest.approx(2 * 9.81)
+    assert b.min_vertical_accel_mps2 == pytest.approx(9.81 * 0.12 / 0.4)
+
+
+def test_heading_is_a_compass_heading(tmp_path: Path, ports: dict[str, int]) -> None:
+    text = base_text(ports) + '\n[control.yaw]\npolicy = "fixed"\nheading_deg = 0.0\n'
+    assert load_config(write(tmp_path, text)).yaw.yaw_rad == pytest.approx(math.pi / 2)
+
+
+def test_explicit_offsets_and_topology(tmp_path: Path, ports: dict[str, int]) -> None:
+    text = base_text(ports).replace(
+        'shape = "polygon"\nradius_m = 1.0\n', "[formation.offsets]\na = [0, 0, 0]\nb = [2, 0, 0]\nc = [0, 2, 1]\n"
+    ).replace('edges = [["a", "b"], ["b", "c", 2.0]]', 'topology = "ring"')
+    config = load_config(write(tmp_path, text))
+    assert config.formation_shape == "offsets"
+    np.testing.assert_allclose(config.offsets, [[0, 0, 0], [2, 0, 0], [0, 2, 1]])
+    assert config.graph.edges_i.size == 3
+
+
+def test_shared_origin_and_waypoints(tmp_path: Path, ports: dict[str, int]) -> None:
+    text = base_text(ports).replace(
+        'kind = "circle"\ncenter = [0.0, 0.0, 5.0]\nradius_m = 5.0\nangular_rate_rad_s = -0.2\nphase_deg = 90.0\n',
+        'kind = "waypoints"\npoints = [[0, 0, 3], [10, 0, 3], [10, 10, 4]]\nspeed_mps = 2.0\n',
+    ) + "\n[origin]\nlat_deg = 47.397742\nlon_deg = 8.545594\nalt_m = 488.0\n"
+    config = load_config(write(tmp_path, text))
+    assert config.origin is not None and config.origin.lat_deg == 47.397742
+    assert config.leader.duration_s == pytest.approx(15 / 8 * (10 + math.sqrt(101)) / 2.0)
+
+
+def _replace(old: str, new: str):
+    def edit(text: str) -> str:
+        assert old in text, old
+        return text.replace(old, new, 1)
+
+    return edit
+
+
+def _append(extra: str):
+    return lambda text: text + "\n" + extra
+
+
+# (case id, edit of the base text, the expected error after "FILE: ")
+BAD_CONFIGS = [
+    ("missing field", _replace('system_id = 2\n', ''), "vehicles[1].system_id: missing field"),
+    ("wrong type", _replace("takeoff_altitude_m = 2.0", 'takeoff_altitude_m = "high"'),
+     "mission.takeoff_altitude_m: expected a number, got the string 'high'"),
+    ("boolean is not a number", _replace("kp = 3.5", "kp = true"), "control.gains.kp: expected a number, got a boolean"),
+    ("NaN gain", _replace("kp = 3.5", "kp = nan"), "control.gains.kp: expected a finite number, got nan"),
+    ("infinite gain", _replace("kp = 3.5", "kp = inf"), "control.gains.kp: expected a finite number, got inf"),
+    ("negative gain", _replace("kp = 3.5", "kp = -1.0"), "control.gains.kp: expected a number > 0, got -1.0"),
+    ("alpha1 out of range", _replace("kp = 3.5", "alpha1 = 1.0"),
+     "control.gains.alpha1: expected a number in (0, 1), got 1.0"),
+    ("alpha1 prime out of range", _replace("kp = 3.5", "alpha1_prime = 0.9"),
+     "control.gains.alpha1_prime: expected a number > 1, got 0.9"),
+    ("hover thrust out of range", _replace("hover_thrust = 0.4", "hover_thrust = 1.2"),
+     "vehicles[1].hover_thrust: expected a number in (0, 1), got 1.2"),
+    ("zero rate", _append("[control]\nrate_hz = 0"), "control.rate_hz: expected a number in (2, 1000], got 0"),
+    ("unknown key", _replace("kp = 3.5", "kpp = 3.5"), "control.gains.kpp: unknown key (did you mean 'kp'?)"),
+    ("misspelt section", _append("[failsafes]\ntelemetry_timeout_s = 1.0"), "failsafes: unknown key (did you mean 'failsafe'?)"),
+    ("unknown section", _append("[telemetry]\nrate = 1"), "telemetry: unknown key (expected one of: control, failsafe, formation, leader, mission, origin, safety, "
+     "vehicles)"),
+    ("unknown shape", _replace('shape = "polygon"', 'shape = "hexagon"'),
+     "formation.shape: expected one of polygon, line, grid, got 'hexagon'"),
+    ("shape without size", _replace("radius_m = 1.0\n\n[formation.graph]", "\n[formation.graph]"),
+     "formation.radius_m: missing field: a polygon needs radius_m or spacing_m"),
+    ("disconnected graph", _replace('edges = [["a", "b"], ["b", "c", 2.0]]', 'edges = [["a", "b"]]'),
+     "formation.graph: follower 'c' has no path to the leader (Assumption 3)"),
+    ("no leader pin", _replace("pins = { a = 1.0 }", "pins = { a = 0.0 }"),
+     "formation.graph.pins: no follower is pinned to the leader (Assumption 3 needs at least one b_i > 0)"),
+    ("unknown vehicle in an edge", _replace('["b", "c", 2.0]', '["b", "d", 2.0]'),
+     "formation.graph.edges[1]: unknown vehicle 'd' (expected one of a, b, c)"),
+    ("self-loop", _replace('["b", "c", 2.0]', '["b", "b"]'),
+     "formation.graph.edges[1]: self-loop on 'b': an edge joins two different vehicles"),
+    ("duplicate edge", _replace('["b", "c", 2.0]]', '["b", "c", 2.0], ["c", "b"]]'),
+     "formation.graph.edges[2]: duplicate edge 'c'–'b' (edges are undirected)"),
+    ("duplicate system id", _replace("system_id = 2", "system_id = 1"),
+     "vehicles[1].system_id: duplicate system id 1 on udpin://127.0.0.1:{port} (also vehicle 'a'); "
+     "vehicles sharing a connection need distinct system ids"),
+    ("duplicate name", _replace('name = "b"', 'name = "a"'),
+     "vehicles[1].name: duplicate vehicle name 'a' (also vehicles[0])"),
+    ("bad URL scheme", _replace("udpout://", "tcp://"),
+     "vehicles[2].url: connection URL 'tcp://127.0.0.1:{port2}': unknown scheme 'tcp'; expected udpin, udpout or serial"),
+    ("unknown autopilot", _replace("system_id = 3", 'system_id = 3\nautopilot = "inav"'),
+     "vehicles[2].autopilot: expected one of px4, ardupilot, got 'inav'"),
+    ("unknown leader kind", _replace('kind = "circle"', 'kind = "spiral"'),
+     "leader.kind: expected one of hold, line, circle, lemniscate, waypoints, got 'spiral'"),
+    ("vector of two", _replace("center = [0.0, 0.0, 5.0]", "center = [0.0, 5.0]"),
+     "leader.center: expected an array of 3 numbers [x, y, z], got an array"),
+    ("leader outside the geofence", _append("[safety]\ngeofence_max_m = [4.0, 100.0, 50.0]"),
+     "leader: the formation leaves safety's geofence at t = "),
+    ("leader too fast", _append("[safety]\nmax_speed_mps = 0.5"),
+     "leader: the leader moves at 1 m/s at t = 0.0 s, above safety.max_speed_mps = 0.5"),
+    ("bad scheme", _append('[control]\nscheme = "pid"'),
+     "control.scheme: expected one of fixed_time, finite_time, linear, got 'pid'"),
+    ("no vehicles", lambda text: text.replace("[[vehicles]]", "[[drones]]"), "vehicles: missing field"),
+    ("TOML syntax error", _replace("kp = 3.5", "kp = = 3.5"), "TOML syntax error: Invalid value (at line 38, column 6)"),
+]
+
+
+@pytest.mark.parametrize(("edit", "expected"), [c[1:] for c in BAD_CONFIGS], ids=[c[0] for c in BAD_CONFIGS])
+def test_bad_config_gives_its_one_line_error(tmp_path: Path, ports: dict[str, int], edit, expected: str) -> None:
+    path = write(tmp_path, edit(base_text(ports)))
+    with pytest.raises(UsageError) as raised:
+        load_config(path)
+    message = str(raised.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: {expected.format(**ports)}"), message
+
+
+def test_port_in_use_names_the_vehicle_and_url(tmp_path: Path, ports: dict[str, int]) -> None:
+    path = write(tmp_path, base_text(ports))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.bind(("127.0.0.1", ports["port"]))
+        with pytest.raises(UsageError) as raised:
+            load_config(path)
+        assert str(raised.value) == (
+            f"{path}: vehicles[0].url: port in use: vehicle 'a' cannot listen on udpin://127.0.0.1:{ports['port']}"
+        )
+        load_config(path, probe_ports=False)
+
+
+def test_missing_file_is_a_usage_error(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match=r"nowhere\.toml: cannot read the config"):
+        load_config(tmp_path / "nowhere.toml")
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "ftf_offboard.cli", *args], capture_output=True, text=True, timeout=60, check=False
+    )
+
+
+CLI_CASES = ["missing field", "NaN gain", "disconnected graph", "unknown key", "TOML syntax error", "duplicate system id"]
+
+
+def test_bad_configs_through_the_cli_exit_2_with_one_line(tmp_path: Path, ports: dict[str, int]) -> None:
+    cases = {c[0]: c for c in BAD_CONFIGS}
+    for name in CLI_CASES:
+        _, edit, expected = cases[name]
+        path = write(tmp_path, edit(base_text(ports)), name.replace(" ", "_") + ".toml")
+        result = _cli("check", str(path))
+        assert result.returncode == 2, (name, result.stderr)
+        assert "Traceback" not in result.stderr
+        assert result.stderr.count("\n") == 1, result.stderr
+        assert result.stderr.startswith(f"ftf-offboard: error: {path}: {expected.format(**ports)}"), result.stderr
+        assert result.stdout == ""
+
+
+def test_port_in_use_through_the_cli(tmp_path: Path, ports: dict[str, int]) -> None:
+    path = write(tmp_path, base_text(ports))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.bind(("127.0.0.1", ports["port"]))
+        result = _cli("check", str(path))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip().endswith(f"port in use: vehicle 'a' cannot listen on udpin://127.0.0.1:{ports['port']}")
