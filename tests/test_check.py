@@ -1,0 +1,70 @@
+"""``ftf-offboard check``: every shipped config passes, and the report says what it should."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ftf_offboard.check import initial_positions, measured_convergence_time, report_lines
+from ftf_offboard.config import load_config
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED_CONFIGS = sorted(
+    [*REPO.joinpath("sitl").glob("*.toml"), *REPO.joinpath("ftf_offboard", "data").glob("*.toml"),
+     *REPO.joinpath("docker").glob("*.toml")]
+)
+SECTION4 = REPO / "ftf_offboard" / "data" / "section4.toml"
+
+
+def _check(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "ftf_offboard.cli", "check", *args],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+
+
+@pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=[p.name for p in SHIPPED_CONFIGS])
+def test_every_shipped_config_passes_check(path: Path) -> None:
+    # --offline: the shipped configs use PX4's ports 14540+, which tests never bind.
+    result = _check("--offline", "--horizon", "20", str(path))
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(f"{path}: valid")
+
+
+def test_builtin_sitl_config_is_the_demos_scenario() -> None:
+    demo = load_config(SECTION4, probe_ports=False)
+    sitl = load_config(REPO / "sitl" / "builtin_section4.toml", probe_ports=False)
+    assert demo.vehicles == sitl.vehicles and demo.leader == sitl.leader
+    assert (demo.offsets == sitl.offsets).all() and demo.gains == sitl.gains
+
+
+def test_report_describes_graph_offsets_gains_and_settling() -> None:
+    report = "\n".join(report_lines(load_config(SECTION4, probe_ports=False), horizon_s=20.0))
+    assert "graph: 3 followers, 2 edges; connected: yes" in report
+    assert "sees the leader (b_i > 0): uav1 (b=1)" in report
+    assert "edges: uav1–uav2 (a=1), uav2–uav3 (a=1)" in report
+    assert "uav2: (-0.866, -0.500, +0.000)" in report
+    assert "kp 3.5, kd 4.5, α1 0.75, α2 0.8571, α1' 1.25, α2' 1.111" in report
+    assert "the paper gives no closed-form T* for (10)" in report
+    assert "MEASURED, not a bound" in report
+    assert "T_f ≤" in report and "bound (25)" in report
+
+
+def test_measured_convergence_is_finite_and_the_finite_time_scheme_is_slower_far_away() -> None:
+    config = load_config(SECTION4, probe_ports=False)
+    start, _ = initial_positions(config)
+    fixed = measured_convergence_time(config, start + 40.0, 0.05, 40.0, saturate=False)
+    finite_time = dataclasses.replace(config, scheme="finite_time")
+    finite = measured_convergence_time(finite_time, start + 40.0, 0.05, 40.0, saturate=False)
+    assert fixed is not None and fixed < 15.0
+    assert finite is not None and finite > 1.5 * fixed
+
+
+def test_check_prints_to_stdout_and_exits_0() -> None:
+    result = _check("--offline", "--horizon", "15", str(SECTION4))
+    assert result.returncode == 0 and result.stderr == ""
+    assert "formation: polygon" in result.stdout
