@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ftf_offboard.bus.bridge import BrokerAddress, parse_broker_url
+from ftf_offboard.bus.topics import Topics
 from ftf_offboard.config_fields import NON_NEGATIVE, POSITIVE, UNIT_CLOSED, UNIT_OPEN, Range, Table
 from ftf_offboard.errors import UsageError
 from ftf_offboard.formation import SHAPES, followers_without_leader_path, graph_from_edges, shape_offsets
@@ -139,6 +141,14 @@ class FailsafeConfig:
     on_disconnect: str
 
 
+@dataclass(frozen=True)
+class MqttConfig:
+    """The MQTT bus (docs/mqtt.md): the broker and the topics of this fleet."""
+
+    broker: BrokerAddress
+    topics: Topics
+
+
 @dataclass(frozen=True, eq=False)
 class FlightConfig:
     """Everything ``ftf-offboard fly`` needs, validated.
@@ -160,6 +170,7 @@ class FlightConfig:
         duration_s: flight time after takeoff, seconds; None: until Ctrl-C.
         log_dir: directory where each run gets its own sub-directory.
         origin: formation geodetic origin; None: the first vehicle's first global position.
+        mqtt: the MQTT bus, or None when the config has no ``[mqtt]`` table.
     """
 
     source: Path
@@ -179,6 +190,7 @@ class FlightConfig:
     duration_s: float | None
     log_dir: Path
     origin: GeodeticOrigin | None
+    mqtt: MqttConfig | None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -236,6 +248,8 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     control.finish()
     safety = _safety(root.table("safety"))
     failsafe = _failsafe(root.table("failsafe"))
+    mqtt_table = root.table("mqtt")
+    mqtt = _mqtt(mqtt_table, Path(source).stem) if "mqtt" in root else None
     root.finish()
 
     duration_s = mission_duration_s if mission_duration_s is not None else leader.duration_s
@@ -244,7 +258,7 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
         source=Path(source), vehicles=vehicles, graph=graph, offsets=offsets, formation_shape=shape,
         leader=leader, gains=gains, scheme=scheme, control_rate_hz=rate_hz, yaw=yaw, limits=limits,
         safety=safety, failsafe=failsafe, takeoff_altitude_m=takeoff_altitude_m,
-        duration_s=duration_s, log_dir=log_dir, origin=origin,
+        duration_s=duration_s, log_dir=log_dir, origin=origin, mqtt=mqtt,
     )
 
 
@@ -518,6 +532,22 @@ def _failsafe(table: Table) -> FailsafeConfig:
     )
     table.finish()
     return failsafe
+
+
+def _mqtt(table: Table, default_fleet: str) -> MqttConfig:
+    """``[mqtt]``: ``broker = "mqtt://HOST[:PORT]"``, ``fleet`` (default: the file's stem), ``prefix``."""
+    try:
+        broker = parse_broker_url(table.string("broker"))
+    except ValueError as error:
+        raise table.error("broker", str(error)) from None
+    fleet = table.string("fleet", default_fleet)
+    prefix = table.string("prefix", "ftf")
+    table.finish()
+    try:
+        topics = Topics(fleet=fleet, prefix=prefix)
+    except ValueError as error:
+        raise table.error("fleet" if "fleet" in str(error) else "prefix", str(error)) from None
+    return MqttConfig(broker=broker, topics=topics)
 
 
 #: Samples per second of the leader trajectory when checking it against the safety limits.

@@ -127,6 +127,14 @@ def test_shared_origin_and_waypoints(tmp_path: Path, ports: dict[str, int]) -> N
     assert config.leader.duration_s == pytest.approx(15 / 8 * (10 + math.sqrt(101)) / 2.0)
 
 
+def test_mqtt_table_names_broker_and_topics(tmp_path: Path, ports: dict[str, int]) -> None:
+    assert load_config(write(tmp_path, base_text(ports))).mqtt is None
+    text = base_text(ports) + '\n[mqtt]\nbroker = "mqtt://127.0.0.1:1884"\n'
+    mqtt = load_config(write(tmp_path, text, "lab.toml")).mqtt
+    assert mqtt is not None and (mqtt.broker.host, mqtt.broker.port) == ("127.0.0.1", 1884)
+    assert mqtt.topics.root == "ftf/lab"
+
+
 def _replace(old: str, new: str):
     def edit(text: str) -> str:
         assert old in text, old
@@ -157,8 +165,8 @@ BAD_CONFIGS = [
     ("zero rate", _append("[control]\nrate_hz = 0"), "control.rate_hz: expected a number in (2, 1000], got 0"),
     ("unknown key", _replace("kp = 3.5", "kpp = 3.5"), "control.gains.kpp: unknown key (did you mean 'kp'?)"),
     ("misspelt section", _append("[failsafes]\ntelemetry_timeout_s = 1.0"), "failsafes: unknown key (did you mean 'failsafe'?)"),
-    ("unknown section", _append("[telemetry]\nrate = 1"), "telemetry: unknown key (expected one of: control, failsafe, formation, leader, mission, origin, safety, "
-     "vehicles)"),
+    ("unknown section", _append("[telemetry]\nrate = 1"), "telemetry: unknown key (expected one of: control, failsafe, formation, leader, mission, mqtt, origin, "
+     "safety, vehicles)"),
     ("unknown shape", _replace('shape = "polygon"', 'shape = "hexagon"'),
      "formation.shape: expected one of polygon, line, grid, got 'hexagon'"),
     ("shape without size", _replace("radius_m = 1.0\n\n[formation.graph]", "\n[formation.graph]"),
@@ -193,6 +201,10 @@ BAD_CONFIGS = [
     ("bad scheme", _append('[control]\nscheme = "pid"'),
      "control.scheme: expected one of fixed_time, finite_time, linear, got 'pid'"),
     ("no vehicles", lambda text: text.replace("[[vehicles]]", "[[drones]]"), "vehicles: missing field"),
+    ("bad broker URL", _append('[mqtt]\nbroker = "tcp://localhost"'),
+     "mqtt.broker: broker URL 'tcp://localhost': expected mqtt://HOST[:PORT]"),
+    ("bad fleet name", _append('[mqtt]\nbroker = "mqtt://localhost"\nfleet = "a/b"'),
+     "mqtt.fleet: MQTT fleet name 'a/b': must be non-empty without '/', '+', '#'"),
     ("TOML syntax error", _replace("kp = 3.5", "kp = = 3.5"), "TOML syntax error: Invalid value (at line 38, column 6)"),
 ]
 
