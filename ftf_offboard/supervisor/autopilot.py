@@ -1,0 +1,153 @@
+"""The autopilot seam: what differs between flight stacks, behind one small interface.
+
+The supervisor speaks of modes in its own terms (:class:`FlightMode`) and asks an
+:class:`Autopilot` to translate: decode a HEARTBEAT into a mode and an armed flag, encode the
+commands it sends (switch to the external-control mode, arm, land) and say how the normalized
+thrust of (23) travels in SET_ATTITUDE_TARGET.
+
+:class:`Px4Autopilot` is PX4 (mavlink-px4-surface.md §3, §5, §12, §15): OFFBOARD by
+DO_SET_MODE (main 6), collective thrust 0..1 in ``thrust``, landing by NAV_LAND. An ArduPilot
+Copter adapter implements the same protocol: GUIDED_NOGPS (mode 20) by DO_SET_MODE, the
+parameter GUID_OPTIONS |= 8 so that ``thrust`` is thrust rather than a climb rate, landing by
+mode LAND (9); see docs/supervisor.md.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from ftf_offboard.mavlink import px4
+from ftf_offboard.mavlink.px4 import Px4Mode
+
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+
+#: SET_ATTITUDE_TARGET.type_mask: the three body rates ignored, attitude and thrust used.
+ATTITUDE_TARGET_IGNORE_BODY_RATES = 1 | 2 | 4
+
+_UNSET = math.nan
+"""Unused COMMAND_LONG parameters, as MAVSDK sends them to PX4 (mavlink-px4-surface.md §4.1)."""
+
+
+class FlightMode(enum.Enum):
+    """A vehicle's mode as the supervisor reasons about it, whatever the autopilot."""
+
+    EXTERNAL = "external"
+    """Following our setpoints: PX4 OFFBOARD, ArduPilot GUIDED_NOGPS."""
+    LAND = "land"
+    HOLD = "hold"
+    RETURN = "return"
+    MANUAL = "manual"
+    """A pilot's mode: manual, stabilized, altitude, position, acro."""
+    OTHER = "other"
+
+
+@dataclass(frozen=True)
+class VehicleMode:
+    """A decoded HEARTBEAT: the supervisor's mode, the autopilot's own name for it, armed."""
+
+    mode: FlightMode
+    label: str
+    armed: bool
+
+
+@dataclass(frozen=True)
+class CommandLong:
+    """A COMMAND_LONG to send: the MAV_CMD id and its seven parameters."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+
+
+class Autopilot(Protocol):
+    """The translations one flight stack needs."""
+
+    name: str
+
+    def decode(self, base_mode: int, custom_mode: int) -> VehicleMode:
+        """The mode and armed state a HEARTBEAT from the autopilot component reports."""
+        ...
+
+    def external_control_command(self, armed: bool) -> CommandLong:
+        """Switch to the mode that follows SET_ATTITUDE_TARGET."""
+        ...
+
+    def arm_command(self) -> CommandLong:
+        """Arm the motors."""
+        ...
+
+    def land_command(self) -> CommandLong:
+        """Land where the vehicle is, and disarm on the ground."""
+        ...
+
+    def attitude_target_thrust(self, thrust_normalized: float) -> tuple[int, float]:
+        """(type_mask, thrust field) of a SET_ATTITUDE_TARGET carrying a collective thrust of
+        ``thrust_normalized`` (0..1, hover at the vehicle's hover_thrust)."""
+        ...
+
+
+_PX4_FLIGHT_MODES: dict[Px4Mode, FlightMode] = {
+    Px4Mode.OFFBOARD: FlightMode.EXTERNAL,
+    Px4Mode.AUTO_LAND: FlightMode.LAND,
+    Px4Mode.AUTO_PRECLAND: FlightMode.LAND,
+    Px4Mode.AUTO_LOITER: FlightMode.HOLD,
+    Px4Mode.AUTO_RTL: FlightMode.RETURN,
+    Px4Mode.MANUAL: FlightMode.MANUAL,
+    Px4Mode.STABILIZED: FlightMode.MANUAL,
+    Px4Mode.ALTCTL: FlightMode.MANUAL,
+    Px4Mode.POSCTL: FlightMode.MANUAL,
+    Px4Mode.ACRO: FlightMode.MANUAL,
+}
+
+
+class Px4Autopilot:
+    """PX4 multicopter: OFFBOARD mode, normalized collective thrust, NAV_LAND."""
+
+    name = "px4"
+
+    def decode(self, base_mode: int, custom_mode: int) -> VehicleMode:
+        """Decode PX4's custom_mode union (main << 16 | sub << 24) and SAFETY_ARMED."""
+        px4_mode = Px4Mode.from_custom_mode(custom_mode)
+        armed = px4.is_armed(base_mode)
+        if px4_mode is None:
+            main, sub = px4.decode_px4_custom_mode(custom_mode)
+            return VehicleMode(FlightMode.OTHER, f"PX4({main}.{sub})", armed)
+        return VehicleMode(_PX4_FLIGHT_MODES.get(px4_mode, FlightMode.OTHER), px4_mode.label, armed)
+
+    def external_control_command(self, armed: bool) -> CommandLong:
+        """DO_SET_MODE {p1 = CUSTOM_MODE_ENABLED (|SAFETY_ARMED), p2 = OFFBOARD, p3 = 0}."""
+        base = px4.FLAG_CUSTOM_MODE_ENABLED | (px4.FLAG_SAFETY_ARMED if armed else 0)
+        mode = Px4Mode.OFFBOARD
+        return CommandLong(MAV_CMD_DO_SET_MODE,
+                           (float(base), float(mode.main_mode), float(mode.sub_mode),
+                            _UNSET, _UNSET, _UNSET, _UNSET))
+
+    def arm_command(self) -> CommandLong:
+        """COMPONENT_ARM_DISARM p1 = 1 (PX4 runs its arming checks)."""
+        return CommandLong(MAV_CMD_COMPONENT_ARM_DISARM,
+                           (1.0, _UNSET, _UNSET, _UNSET, _UNSET, _UNSET, _UNSET))
+
+    def land_command(self) -> CommandLong:
+        """NAV_LAND with every parameter unset: land here (AUTO.LAND), disarm on touchdown."""
+        return CommandLong(MAV_CMD_NAV_LAND, (_UNSET,) * 7)
+
+    def attitude_target_thrust(self, thrust_normalized: float) -> tuple[int, float]:
+        """PX4 reads ``thrust`` as collective thrust 0..1 along body −z (FRD)."""
+        return ATTITUDE_TARGET_IGNORE_BODY_RATES, thrust_normalized
+
+
+AUTOPILOTS: dict[str, type[Px4Autopilot]] = {"px4": Px4Autopilot}
+"""Adapters by the name a config's ``autopilot`` field uses."""
+
+
+def autopilot_named(name: str) -> Autopilot:
+    """The adapter for ``name``; a ValueError lists the known ones."""
+    try:
+        return AUTOPILOTS[name]()
+    except KeyError:
+        raise ValueError(f"unknown autopilot {name!r}; known: {', '.join(AUTOPILOTS)}") from None

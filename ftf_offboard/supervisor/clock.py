@@ -1,0 +1,166 @@
+"""One clock for the control loop: wall time for real vehicles, the vehicles' own time in lockstep.
+
+The supervisor never reads ``time.monotonic()`` for control: it asks a :class:`Clock` what time
+it is and waits on it for the next tick.
+
+- :class:`WallClock` is a periodic loop that does not drift: tick k is due at
+  ``t_0 + k·period`` on the monotonic clock, and a late tick does not push the later ones back.
+- :class:`VehicleClock` reads time from the vehicles' telemetry (``time_boot_ms`` of
+  LOCAL_POSITION_NED and ATTITUDE). In the built-in simulator's lockstep mode the simulated
+  clock advances one control period only when every streaming vehicle has received that tick's
+  setpoints, so the loop is: send tick k's setpoints, then wait until every participating
+  vehicle reports time ≥ t_k + period, then compute tick k+1. It assumes the vehicles share one
+  clock (the simulator's); real vehicles, each with its own boot time, fly on :class:`WallClock`.
+
+A vehicle that does not reach the target within ``max_wait_wall_s`` of wall time is marked
+*lagging* and no longer waited for until it catches up: one lost link costs one short wall wait,
+not one per tick; its telemetry then ages in vehicle time and the staleness failsafe removes it.
+When no participant reports at all (every link silent), time falls back to wall time, as the
+simulator itself does when nothing streams, so timeouts still fire.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Iterable
+from typing import Protocol
+
+#: Telemetry times are whole milliseconds: a time within this of the target counts as reached, s.
+_TIME_TOLERANCE_S = 5e-4
+
+
+class Clock(Protocol):
+    """What the control loop needs from time."""
+
+    def now(self) -> float:
+        """Current time in seconds on this clock."""
+        ...
+
+    async def wait_until(self, target_s: float, participants: Iterable[int]) -> float:
+        """Wait until ``target_s`` on this clock (for ``participants``, by vehicle index);
+        return the time then."""
+        ...
+
+    def observe(self, vehicle: int, time_s: float) -> float:
+        """Record that ``vehicle`` has reported a complete sample (position and attitude) at
+        ``time_s`` of its own clock; return the sample's time on this clock."""
+        ...
+
+
+class WallClock:
+    """Monotonic wall time in seconds since the clock was made; waits sleep to absolute deadlines."""
+
+    def __init__(self) -> None:
+        self._epoch = time.monotonic()
+
+    def now(self) -> float:
+        """Seconds since this clock was created."""
+        return time.monotonic() - self._epoch
+
+    async def wait_until(self, target_s: float, participants: Iterable[int] = ()) -> float:
+        """Sleep until ``target_s`` (not for a duration, so the loop does not drift)."""
+        delay = target_s - self.now()
+        if delay > 0.0:
+            await asyncio.sleep(delay)
+        return self.now()
+
+    def observe(self, vehicle: int, time_s: float) -> float:
+        """Wall time does not follow the vehicles: a sample is as old as its arrival."""
+        return self.now()
+
+
+class VehicleClock:
+    """Time read from the vehicles' telemetry (see the module docstring).
+
+    Clock time is the vehicles' time plus one offset fixed at the first sample, so that it
+    continues from the wall-time fallback used before any vehicle reported.
+
+    Args:
+        vehicle_count: number of vehicles, indexed 0..vehicle_count−1.
+        max_wait_wall_s: the longest wall time one wait spends for a vehicle before marking it
+            lagging (the simulator drops a silent vehicle from its lockstep set after 0.25 s).
+        silence_wall_s: wall time without any sample from any vehicle after which the clock
+            advances with wall time.
+    """
+
+    def __init__(self, vehicle_count: int, max_wait_wall_s: float = 0.25,
+                 silence_wall_s: float = 1.0) -> None:
+        self._latest = [float("-inf")] * vehicle_count
+        self._lagging = [False] * vehicle_count
+        self._max_wait_wall_s = max_wait_wall_s
+        self._silence_wall_s = silence_wall_s
+        self._offset_s: float | None = None
+        self._now = 0.0
+        self._last_sample_wall = time.monotonic()
+        self._target = float("inf")
+        self._pending: set[int] = set()
+        self._reached = asyncio.Event()
+        self._sample = asyncio.Event()
+
+    def now(self) -> float:
+        """The most advanced complete sample any vehicle has reported, seconds."""
+        return self._now
+
+    def latest(self, vehicle: int) -> float:
+        """Clock time of ``vehicle``'s latest complete sample (−inf before its first)."""
+        return self._latest[vehicle]
+
+    def is_lagging(self, vehicle: int) -> bool:
+        """True while ``vehicle`` is not waited for because it missed a wait's wall deadline."""
+        return self._lagging[vehicle]
+
+    def observe(self, vehicle: int, time_s: float) -> float:
+        """Record a complete sample of ``vehicle`` at ``time_s`` of the vehicles' clock and
+        return its clock time."""
+        if self._offset_s is None:
+            self._offset_s = self._now - time_s
+        t = time_s + self._offset_s
+        if t <= self._latest[vehicle]:
+            return self._latest[vehicle]
+        self._latest[vehicle] = t
+        self._last_sample_wall = time.monotonic()
+        self._now = max(self._now, t)
+        self._sample.set()
+        if self._lagging[vehicle] and t >= self._now - _TIME_TOLERANCE_S:
+            self._lagging[vehicle] = False
+        if vehicle in self._pending and t >= self._target - _TIME_TOLERANCE_S:
+            self._pending.discard(vehicle)
+            if not self._pending:
+                self._reached.set()
+        return t
+
+    async def wait_until(self, target_s: float, participants: Iterable[int]) -> float:
+        """Wait until every non-lagging participant has a sample at ≥ ``target_s``; return now.
+
+        Participants still short of it after ``max_wait_wall_s`` become lagging. With nobody
+        left to wait for, the wait lasts until any sample reaches the target, or until the
+        links have been silent for ``silence_wall_s``, after which time runs on the wall.
+        """
+        self._pending = {
+            v for v in participants
+            if not self._lagging[v] and self._latest[v] < target_s - _TIME_TOLERANCE_S
+        }
+        if self._pending:
+            self._target = target_s
+            self._reached.clear()
+            try:
+                await asyncio.wait_for(self._reached.wait(), self._max_wait_wall_s)
+            except asyncio.TimeoutError:
+                for vehicle in self._pending:
+                    self._lagging[vehicle] = True
+            finally:
+                self._pending = set()
+                self._target = float("inf")
+        while self._now < target_s - _TIME_TOLERANCE_S:
+            silent_for = time.monotonic() - self._last_sample_wall
+            if silent_for >= self._silence_wall_s:
+                await asyncio.sleep(target_s - self._now)
+                self._now = max(self._now, target_s)
+                break
+            self._sample.clear()
+            try:
+                await asyncio.wait_for(self._sample.wait(), self._silence_wall_s - silent_for)
+            except asyncio.TimeoutError:
+                pass
+        return self._now

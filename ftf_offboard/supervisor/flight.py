@@ -1,0 +1,299 @@
+"""One flight: links, state cache, clock, sequencer, controller, logs and status in one loop.
+
+The loop, per tick k at clock time t_k:
+
+1. the sequencer advances the phase and says whom to stream to, with which law;
+2. the controller computes every setpoint at once (:func:`compute_setpoints`) from the
+   freshest states, and each is sent as SET_ATTITUDE_TARGET;
+3. the CSV row and the status display are written;
+4. the clock waits for t_k + period: on the wall clock an absolute deadline (no drift), on the
+   vehicle clock until every vehicle we fly has reported a sample at that time (lockstep).
+
+Ctrl-C and SIGTERM ask the sequencer to land; a second Ctrl-C leaves at once (the vehicles'
+own offboard-loss failsafe then takes over).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import signal
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from ftf_offboard.config import FlightConfig
+from ftf_offboard.laws import ActuatorLimits
+from ftf_offboard.metrics import convergence_time
+from ftf_offboard.supervisor.autopilot import autopilot_named
+from ftf_offboard.supervisor.clock import Clock, VehicleClock, WallClock
+from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, idle_setpoints
+from ftf_offboard.supervisor.links import Links
+from ftf_offboard.supervisor.logs import RunLogs
+from ftf_offboard.supervisor.sequencer import Phase, Role, Sequencer, TickPlan
+from ftf_offboard.supervisor.state import FleetState
+from ftf_offboard.supervisor.status import StatusDisplay, VehicleLine
+
+CLOCKS = ("wall", "vehicle")
+"""``wall``: real vehicles; ``vehicle``: the built-in simulator (lockstep or faster than real time)."""
+
+CONVERGENCE_THRESHOLDS_M = (5e-2, 1e-2)
+"""Formation-error thresholds whose convergence times the summary reports, metres."""
+STEADY_STATE_WINDOW_S = 5.0
+"""The steady-state formation error is the mean over the last this many seconds, s."""
+
+
+@dataclass
+class FlightResult:
+    """How the flight ended. ``exit_code``: 0 done, 1 failure, 130 interrupted."""
+
+    exit_code: int
+    summary: dict[str, Any]
+    run_dir: Path
+
+
+class _ErrorHistory:
+    """Per-tick formation error norms during the formation phase, for the summary."""
+
+    def __init__(self, count: int) -> None:
+        self.times: list[float] = []
+        self.norms: list[np.ndarray] = []
+        self.centroid: list[float] = []
+        self.count = count
+
+    def add(self, tau: float, members: np.ndarray, errors: np.ndarray) -> None:
+        norms = np.full(self.count, np.nan)
+        norms[members] = np.linalg.norm(errors, axis=1)
+        self.times.append(tau)
+        self.norms.append(norms)
+        self.centroid.append(float(np.linalg.norm(errors.mean(axis=0))))
+
+    def summary(self, names: list[str]) -> dict[str, Any]:
+        if not self.times:
+            return {}
+        times = np.array(self.times)
+        norms = np.array(self.norms)
+        window = times >= times[-1] - STEADY_STATE_WINDOW_S
+        overall = np.nanmax(norms, axis=1)
+        result: dict[str, Any] = {
+            "formation_time_s": float(times[-1]),
+            "overall": {
+                "steady_state_error_m": float(np.mean(overall[window])),
+                "final_error_m": float(overall[-1]),
+                "centroid_error_steady_m": float(np.mean(np.array(self.centroid)[window])),
+                **{f"convergence_time_s@{t:g}m": convergence_time(times, overall, t)
+                   for t in CONVERGENCE_THRESHOLDS_M},
+            },
+            "vehicles": {},
+        }
+        for i, name in enumerate(names):
+            column = norms[:, i]
+            flown = np.isfinite(column)
+            if not flown.any():
+                continue
+            last = int(np.flatnonzero(flown)[-1])
+            in_window = window & flown
+            result["vehicles"][name] = {
+                "flew_until_s": float(times[last]),
+                "steady_state_error_m": float(np.mean(column[in_window])) if in_window.any() else None,
+                **{f"convergence_time_s@{t:g}m": convergence_time(times[flown], column[flown], t)
+                   for t in CONVERGENCE_THRESHOLDS_M},
+            }
+        return result
+
+
+class Flight:
+    """Fly ``config`` once, logging into ``run_dir``."""
+
+    def __init__(self, config: FlightConfig, run_dir: Path, clock_kind: str = "wall",
+                 status_stream: TextIO = sys.stderr, show_status: bool = True) -> None:
+        if clock_kind not in CLOCKS:
+            raise ValueError(f"unknown clock {clock_kind!r}; valid: {', '.join(CLOCKS)}")
+        self.config = config
+        self.run_dir = run_dir
+        self.clock_kind = clock_kind
+        self.names = list(config.names)
+        self.status = StatusDisplay(status_stream, show_status)
+        self.logs = RunLogs(run_dir, self.names)
+        vehicles = config.vehicles
+        self.limits = Limits(
+            actuator=_tightest_limits(config),
+            hover_thrust=np.array([v.hover_thrust for v in vehicles]),
+            thrust_min=np.array([v.min_thrust for v in vehicles]),
+            thrust_max=np.array([v.max_thrust for v in vehicles]),
+        )
+        self._interrupts = 0
+        self._history = _ErrorHistory(len(vehicles))
+        self._events_shown = 0
+
+    async def run(self) -> FlightResult:
+        """Fly, land, close the logs; always returns (errors become a failed result)."""
+        config = self.config
+        clock: Clock = VehicleClock(len(config.vehicles)) if self.clock_kind == "vehicle" else WallClock()
+        autopilots = [autopilot_named(v.autopilot) for v in config.vehicles]
+        state = FleetState(autopilots, clock, config.origin, [v.origin_enu_m for v in config.vehicles])
+        links: Links | None = None
+        sequencer: Sequencer | None = None
+        interrupted = False
+        try:
+            links = await Links.open(config.vehicles, state, self.logs.tlogs)
+            sequencer = Sequencer(config, state, links)
+            self._install_signals(sequencer)
+            await self._loop(clock, state, links, sequencer)
+            interrupted = self._interrupts > 0
+        finally:
+            self._remove_signals()
+            if links is not None:
+                links.close()
+            summary = self._summary(sequencer, state)
+            self.logs.write_summary(summary)
+            self.logs.close()
+        failed = bool(summary.get("failure")) or any(
+            v["role"] in (Role.LOST.value, Role.PILOT.value) for v in summary["vehicles"].values())
+        exit_code = 130 if interrupted else (1 if failed else 0)
+        return FlightResult(exit_code, summary, self.run_dir)
+
+    def _install_signals(self, sequencer: Sequencer) -> None:
+        loop = asyncio.get_running_loop()
+
+        def on_signal(name: str) -> None:
+            self._interrupts += 1
+            if self._interrupts > 1:
+                raise KeyboardInterrupt
+            self.status.message(f"{name}: landing every vehicle (again to leave them to their failsafes)")
+            sequencer.request_stop(name)
+
+        for signum, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
+            loop.add_signal_handler(signum, on_signal, name)
+
+    def _remove_signals(self) -> None:
+        loop = asyncio.get_running_loop()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(signum)
+
+    async def _loop(self, clock: Clock, state: FleetState, links: Links, sequencer: Sequencer) -> None:
+        period = sequencer.period_s
+        now = clock.now()
+        target = now
+        while not sequencer.finished:
+            plan = sequencer.step(now)
+            setpoints = self._setpoints(plan, state, sequencer)
+            if setpoints is not None:
+                for row, vehicle in enumerate(plan.vehicles):
+                    type_mask, thrust = state.autopilots[vehicle].attitude_target_thrust(float(setpoints.thrust[row]))
+                    links.send_attitude_target(int(vehicle), now, type_mask, setpoints.quaternion_ned[row], thrust)
+            self._record(now, plan, setpoints, state, sequencer)
+            target += period
+            if target <= now:
+                target = now + period
+            participants = [i for i, t in enumerate(sequencer.tracks)
+                            if t.role in (Role.COMMANDED, Role.LANDING, Role.WAITING)]
+            now = await clock.wait_until(target, participants)
+
+    def _setpoints(self, plan: TickPlan, state: FleetState, sequencer: Sequencer) -> Setpoints | None:
+        vehicles = plan.vehicles
+        if vehicles.size == 0:
+            return None
+        limits = Limits(self.limits.actuator, self.limits.hover_thrust[vehicles],
+                        self.limits.thrust_min[vehicles], self.limits.thrust_max[vehicles])
+        yaw = self._yaw(vehicles, plan, sequencer)
+        if plan.formation is None or plan.leader is None:
+            return idle_setpoints(vehicles.size, yaw, limits.thrust_min)
+        return compute_setpoints(state.positions_enu()[vehicles], state.velocities_enu()[vehicles],
+                                 plan.formation, plan.leader, yaw, limits)
+
+    def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer) -> np.ndarray:
+        if self.config.yaw.policy == "along_track" and plan.leader is not None:
+            velocity = plan.leader[1]
+            if math.hypot(velocity[0], velocity[1]) > 0.1:
+                sequencer.formation_yaw[:] = math.atan2(velocity[1], velocity[0])
+        return sequencer.formation_yaw[vehicles]
+
+    def _record(self, now: float, plan: TickPlan, setpoints: Setpoints | None, state: FleetState,
+                sequencer: Sequencer) -> None:
+        phase = sequencer.phase.value
+        positions, velocities, euler = state.positions_enu(), state.velocities_enu(), state.euler_enu()
+        ages = state.link_age_s(now)
+        rows_by_vehicle: dict[int, int] = {int(v): r for r, v in enumerate(plan.vehicles)}
+        leader = plan.leader[0] + (plan.formation.leader_shift if plan.formation else 0.0) if plan.leader else None
+        nan3 = [math.nan] * 3
+        rows: list[list[Any]] = []
+        lines: list[VehicleLine] = []
+        for i, track in enumerate(sequencer.tracks):
+            mode = state.modes[i]
+            label = mode.label if mode is not None else "-"
+            armed = bool(mode is not None and mode.armed)
+            lines.append(VehicleLine(self.names[i], track.role.value, label, armed, float(ages[i]), float(positions[i, 2])))
+            if track.role is Role.WAITING:
+                continue
+            r = rows_by_vehicle.get(i)
+            if r is not None and setpoints is not None:
+                control = [*setpoints.errors[r], *setpoints.error_rates[r], *setpoints.mu[r],
+                           *setpoints.mu_limited[r], *setpoints.euler_enu[r], setpoints.thrust[r]]
+            else:
+                control = [*nan3, *nan3, *nan3, *nan3, *nan3, math.nan]
+            rows.append([self.names[i], self.config.vehicles[i].system_id, track.role.value,
+                         *_fmt(positions[i]), *_fmt(velocities[i]), *_fmt(euler[i]), *_fmt(control),
+                         *_fmt(leader if leader is not None else nan3), label, int(armed), f"{ages[i]:.3f}"])
+        self.logs.csv.write_tick(now, phase, rows)
+        error_max = None
+        if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
+            self._history.add(sequencer.formation_time(now), plan.vehicles, setpoints.errors)
+            error_max = float(np.linalg.norm(setpoints.errors, axis=1).max())
+        events = sequencer.record.events
+        for text in events[self._events_shown:]:
+            self.status.message(text)
+        self._events_shown = len(events)
+        self.status.update(now, phase, error_max, lines)
+
+    def _summary(self, sequencer: Sequencer | None, state: FleetState) -> dict[str, Any]:
+        config = self.config
+        summary: dict[str, Any] = {
+            "config": str(config.source),
+            "clock": self.clock_kind,
+            "control_rate_hz": config.control_rate_hz,
+            "vehicles": {},
+        }
+        if sequencer is None:
+            summary["failure"] = "the links did not open"
+            return summary
+        record = sequencer.record
+        for i, (vehicle, track) in enumerate(zip(config.vehicles, sequencer.tracks)):
+            mode = state.modes[i]
+            summary["vehicles"][vehicle.name] = {
+                "system_id": vehicle.system_id,
+                "role": track.role.value,
+                "reason": track.reason,
+                "last_mode": mode.label if mode else None,
+                "armed": bool(mode.armed) if mode else None,
+                "origin_enu_m": state.origin_enu[i].tolist(),
+            }
+        summary.update({
+            "outcome": record.outcome or sequencer.stop_reason or "stopped",
+            "failure": record.failure,
+            "phases": record.phases,
+            "events": record.events,
+            "formation_start_s": record.formation_start_s,
+            "formation_start_state": record.formation_start_state,
+            "origin": None if state.origin is None else vars(state.origin),
+            "results": self._history.summary(self.names),
+        })
+        return summary
+
+
+def _fmt(values: Any) -> list[str]:
+    """Numbers as short text for the CSV (6 significant digits; nan stays nan)."""
+    return [f"{float(v):.6g}" for v in values]
+
+
+def _tightest_limits(config: FlightConfig) -> ActuatorLimits:
+    """One ActuatorLimits for the whole fleet: the tightest of every vehicle's own."""
+    limits = [v.actuator_limits for v in config.vehicles]
+    return ActuatorLimits(
+        max_tilt_rad=min(l.max_tilt_rad for l in limits),
+        max_accel_mps2=min(l.max_accel_mps2 for l in limits),
+        min_vertical_accel_mps2=max(l.min_vertical_accel_mps2 for l in limits),
+    )

@@ -1,0 +1,132 @@
+"""A run's logs: one MAVLink ``.tlog`` per vehicle, the controller's CSV, and a summary JSON.
+
+- ``<vehicle>.tlog``: every frame received from and sent to that vehicle, each preceded by an
+  8-byte big-endian timestamp in microseconds since the Unix epoch: the format MAVProxy writes
+  and pymavlink, MAVProxy and QGroundControl read (``mavutil.mavlink_connection(path)``).
+- ``controller.csv``: one row per commanded vehicle per control tick (see :data:`CSV_COLUMNS`):
+  time, phase, the tracking error e_i of (11), μ_i of (10) before and after the limits, the
+  attitude and normalized thrust sent, the leader's p_d, the vehicle's mode, armed state and
+  link age.
+- ``run.json``: what the run was and how it ended, written at the end (and on every phase
+  change, so a crash still leaves the timeline).
+
+Files are flushed at least once a second of wall time, so a crash loses at most the last second.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import struct
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from ftf_offboard.errors import UsageError
+
+FLUSH_INTERVAL_S = 1.0
+"""Longest wall time between two flushes of any log file, seconds."""
+
+_TLOG_TIMESTAMP = struct.Struct(">Q")
+
+CSV_COLUMNS: tuple[str, ...] = (
+    "time_s", "phase", "vehicle", "system_id", "role",
+    "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+    "roll_rad", "pitch_rad", "yaw_rad",
+    "ex_m", "ey_m", "ez_m", "ex_dot_mps", "ey_dot_mps", "ez_dot_mps",
+    "mux_mps2", "muy_mps2", "muz_mps2", "mux_lim_mps2", "muy_lim_mps2", "muz_lim_mps2",
+    "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "thrust_sp",
+    "leader_x_m", "leader_y_m", "leader_z_m",
+    "mode", "armed", "link_age_s",
+)
+"""Columns of ``controller.csv``; positions and angles are ENU/FLU in the formation frame."""
+
+
+class _Flusher:
+    """Flushes a file when at least :data:`FLUSH_INTERVAL_S` has passed since the last flush."""
+
+    def __init__(self, handle: Any) -> None:
+        self.handle = handle
+        self._last = time.monotonic()
+
+    def maybe_flush(self) -> None:
+        now = time.monotonic()
+        if now - self._last >= FLUSH_INTERVAL_S:
+            self.handle.flush()
+            self._last = now
+
+
+class TlogWriter:
+    """One vehicle's ``.tlog``: timestamped raw MAVLink frames, both directions."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._file = path.open("wb")
+        self._flusher = _Flusher(self._file)
+
+    def write(self, frame: bytes) -> None:
+        """Append ``frame`` stamped with the current wall time."""
+        self._file.write(_TLOG_TIMESTAMP.pack(int(time.time() * 1e6)) + frame)
+        self._flusher.maybe_flush()
+
+    def close(self) -> None:
+        """Flush and close."""
+        self._file.close()
+
+
+class ControllerCsv:
+    """``controller.csv``: the controller's internals, one row per commanded vehicle per tick."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._file: TextIO = path.open("w", newline="")
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(CSV_COLUMNS)
+        self._flusher = _Flusher(self._file)
+
+    def write_tick(self, time_s: float, phase: str, rows: list[list[Any]]) -> None:
+        """Write one tick: each row holds the columns after ``time_s`` and ``phase``."""
+        stamp = f"{time_s:.4f}"
+        self._writer.writerows([stamp, phase, *row] for row in rows)
+        self._flusher.maybe_flush()
+
+    def close(self) -> None:
+        """Flush and close."""
+        self._file.close()
+
+
+def _jsonable(value: Any) -> Any:
+    """numpy scalars and arrays as plain Python, for json.dumps."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+class RunLogs:
+    """The log files of one run, in ``directory`` (created if needed)."""
+
+    def __init__(self, directory: Path, vehicle_names: list[str]) -> None:
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            self.tlogs = {name: TlogWriter(directory / f"{name}.tlog") for name in vehicle_names}
+            self.csv = ControllerCsv(directory / "controller.csv")
+        except OSError as error:
+            raise UsageError(f"log directory {str(directory)!r}: cannot write ({error.strerror or error})") from error
+        self.directory = directory
+        self.summary_path = directory / "run.json"
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        """(Re)write ``run.json`` atomically."""
+        partial = self.summary_path.with_suffix(".json.partial")
+        partial.write_text(json.dumps(summary, indent=2, default=_jsonable) + "\n")
+        partial.replace(self.summary_path)
+
+    def close(self) -> None:
+        """Flush and close every file."""
+        for tlog in self.tlogs.values():
+            tlog.close()
+        self.csv.close()

@@ -1,0 +1,417 @@
+"""The flight's sequence, one decision per control tick: connect → stream → OFFBOARD → arm →
+take off together → formation → land → wait until every vehicle is disarmed.
+
+:class:`Sequencer` owns the phase and each vehicle's role; every tick it reads the telemetry
+cache, sends the commands the phase needs (retrying them until the vehicle's HEARTBEAT shows
+the result: PX4 answers DO_SET_MODE twice, an early ACCEPTED and then the real result, so only
+the heartbeat is proof) and tells the tick which vehicles to stream setpoints to, and how:
+an idle level attitude, the takeoff tracking law, or the formation law.
+
+Rules that hold in every phase:
+
+- Setpoints are only ever computed by the tick that sends them; nothing repeats an old one. A
+  stalled loop therefore stops the stream, and the vehicles' own offboard-loss failsafe acts.
+- Never fight a pilot: once a vehicle has been seen in the external-control mode, a heartbeat
+  showing any other mode that we did not command makes it leave the formation, and it receives
+  nothing from us again (no setpoint, no command, not even a landing).
+- A vehicle whose telemetry is older than the timeout leaves the formation (``lost``); the rest
+  regroup (:mod:`ftf_offboard.supervisor.failsafe`).
+- End of the trajectory, Ctrl-C/SIGTERM, or a failure: every vehicle we command lands, and
+  the sequence ends when each of them reports disarmed.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ftf_offboard.config import FlightConfig
+from ftf_offboard.supervisor import failsafe
+from ftf_offboard.supervisor.autopilot import FlightMode
+from ftf_offboard.supervisor.controller import Formation, tracking_formation
+from ftf_offboard.supervisor.links import Links
+from ftf_offboard.supervisor.state import MSG_ATTITUDE, MSG_LOCAL_POSITION_NED, FleetState
+from ftf_offboard.trajectories import Trajectory, WaypointTrajectory
+
+CONNECT_TIMEOUT_S = 30.0
+"""Longest wait for every vehicle's heartbeat, position and origin, seconds."""
+INTERVAL_REQUEST_PERIOD_S = 2.0
+"""While connecting, SET_MESSAGE_INTERVAL is repeated this often, seconds."""
+PRESTREAM_S = 1.0
+"""Setpoints streamed before asking for OFFBOARD, seconds (PX4 v1.16 docs ask for > 1 s)."""
+COMMAND_RETRY_S = 0.5
+"""A mode, arm or land command is resent this often until the heartbeat shows it, seconds."""
+MODE_TIMEOUT_S = 5.0
+"""Longest wait for OFFBOARD or for arming on every vehicle, seconds."""
+TAKEOFF_SPEED_MPS = 1.0
+"""Peak climb speed of the takeoff reference, m/s."""
+TAKEOFF_MIN_CLIMB_M = 0.5
+"""Every vehicle climbs at least this much, even from a start above the takeoff altitude, m."""
+TAKEOFF_POSITION_TOLERANCE_M = 0.15
+TAKEOFF_SPEED_TOLERANCE_MPS = 0.2
+TAKEOFF_SETTLE_TIMEOUT_S = 5.0
+"""The formation starts at most this long after the takeoff reference stopped, seconds."""
+LAND_TIMEOUT_S = 90.0
+"""Longest wait for every landing vehicle to disarm, seconds."""
+
+
+class Phase(enum.Enum):
+    """Where the flight is."""
+
+    CONNECT = "connect"
+    STREAM = "stream"
+    OFFBOARD = "offboard"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    FORMATION = "formation"
+    LAND = "land"
+    DONE = "done"
+
+
+class Role(enum.Enum):
+    """What one vehicle is to the supervisor."""
+
+    WAITING = "waiting"
+    """Not yet heard with a valid position."""
+    COMMANDED = "commanded"
+    """Receiving our setpoints."""
+    LANDING = "landing"
+    """Told to land; waiting for it to disarm."""
+    LANDED = "landed"
+    """Disarmed after our landing (or never armed): done."""
+    LOST = "lost"
+    """Telemetry went stale: left the formation; its own failsafe has it."""
+    PILOT = "pilot"
+    """Someone else changed its mode: left the formation, never commanded again."""
+
+
+@dataclass
+class VehicleTrack:
+    """The sequencer's book-keeping for one vehicle."""
+
+    role: Role = Role.WAITING
+    seen_external: bool = False
+    """Its heartbeat has shown the external-control mode since we asked for it."""
+    seen_land: bool = False
+    last_command_s: float = -math.inf
+    reason: str = ""
+
+
+@dataclass
+class TickPlan:
+    """What the tick streams: to which vehicles, with which law (None: idle level setpoint)."""
+
+    vehicles: np.ndarray
+    formation: Formation | None
+    leader: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+
+
+@dataclass
+class FlightRecord:
+    """What happened, for run.json and the summary."""
+
+    phases: list[tuple[str, float]] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    formation_start_s: float | None = None
+    formation_start_state: dict[str, list[list[float]]] | None = None
+    outcome: str = ""
+    failure: str = ""
+
+
+class Sequencer:
+    """The phase machine of one flight (see the module docstring)."""
+
+    def __init__(self, config: FlightConfig, state: FleetState, links: Links) -> None:
+        n = len(config.vehicles)
+        self.config = config
+        self.state = state
+        self.links = links
+        self.period_s = 1.0 / config.control_rate_hz
+        self.tracks = [VehicleTrack() for _ in range(n)]
+        self.phase = Phase.CONNECT
+        self.phase_start_s = 0.0
+        self.record = FlightRecord()
+        self.stop_reason = ""
+        self._last_interval_request_s = [-math.inf] * n
+        self._takeoff: tuple[Trajectory, Formation] | None = None
+        self._membership: failsafe.Membership | None = None
+        self._membership_key: tuple[int, ...] = ()
+        self.formation_yaw = np.full(n, config.yaw.yaw_rad)
+
+    # -- events from outside ------------------------------------------------------------------
+
+    def request_stop(self, reason: str) -> None:
+        """Land everything we command (Ctrl-C, SIGTERM, end of trajectory, a failure)."""
+        if not self.stop_reason:
+            self.stop_reason = reason
+            self._event(f"stop: {reason}")
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    def _event(self, text: str) -> None:
+        self.record.events.append(text)
+
+    def _enter(self, phase: Phase, now_s: float) -> None:
+        self.phase = phase
+        self.phase_start_s = now_s
+        self.record.phases.append((phase.value, now_s))
+        self._event(f"{now_s:.2f} s: phase {phase.value}")
+
+    def _indices(self, role: Role) -> np.ndarray:
+        return np.array([i for i, t in enumerate(self.tracks) if t.role is role], dtype=np.intp)
+
+    def _leave(self, vehicle: int, role: Role, reason: str, now_s: float) -> None:
+        track = self.tracks[vehicle]
+        track.role = role
+        track.reason = reason
+        self._event(f"{now_s:.2f} s: {self.config.vehicles[vehicle].name} {role.value}: {reason}")
+
+    def _due(self, vehicle: int, now_s: float) -> bool:
+        track = self.tracks[vehicle]
+        if now_s - track.last_command_s >= COMMAND_RETRY_S:
+            track.last_command_s = now_s
+            return True
+        return False
+
+    # -- the tick -----------------------------------------------------------------------------
+
+    def step(self, now_s: float) -> TickPlan:
+        """Advance the sequence at ``now_s`` and return what this tick streams."""
+        if not self.record.phases:
+            self._enter(Phase.CONNECT, now_s)
+        self._watch_health(now_s)
+        if self.stop_reason and self.phase not in (Phase.LAND, Phase.DONE):
+            self._begin_landing(now_s)
+        handler = {
+            Phase.CONNECT: self._connect,
+            Phase.STREAM: self._stream,
+            Phase.OFFBOARD: self._offboard,
+            Phase.ARM: self._arm,
+            Phase.TAKEOFF: self._takeoff_step,
+            Phase.FORMATION: self._formation_step,
+            Phase.LAND: self._land_step,
+            Phase.DONE: self._done,
+        }[self.phase]
+        return handler(now_s)
+
+    def _no_stream(self) -> TickPlan:
+        return TickPlan(np.zeros(0, dtype=np.intp), None, None)
+
+    def _idle(self) -> TickPlan:
+        return TickPlan(self._indices(Role.COMMANDED), None, None)
+
+    def _watch_health(self, now_s: float) -> None:
+        """Staleness and mode watchdogs for the vehicles we command or land."""
+        if self.phase is Phase.CONNECT:
+            return
+        ages = self.state.link_age_s(now_s)
+        timeout = self.config.failsafe.telemetry_timeout_s
+        for i, track in enumerate(self.tracks):
+            if track.role not in (Role.COMMANDED, Role.LANDING):
+                continue
+            if ages[i] > timeout:
+                self._leave(i, Role.LOST, f"telemetry {ages[i]:.2f} s old (> {timeout:g} s)", now_s)
+                continue
+            mode = self.state.modes[i]
+            if mode is None:
+                continue
+            if track.role is Role.COMMANDED:
+                if mode.mode is FlightMode.EXTERNAL:
+                    track.seen_external = True
+                elif track.seen_external:
+                    self._leave(i, Role.PILOT, f"mode changed to {mode.label} by someone else", now_s)
+            else:
+                if mode.mode is FlightMode.LAND:
+                    track.seen_land = True
+                if not mode.armed:
+                    self._leave(i, Role.LANDED, "disarmed", now_s)
+                elif track.seen_land and mode.mode is not FlightMode.LAND:
+                    self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing", now_s)
+
+    def _fail(self, reason: str, now_s: float) -> None:
+        self.record.failure = reason
+        self.request_stop(f"failure: {reason}")
+        self._begin_landing(now_s)
+
+    def _connect(self, now_s: float) -> TickPlan:
+        for i in range(self.state.count):
+            if self.links.is_reachable(i) and now_s - self._last_interval_request_s[i] >= INTERVAL_REQUEST_PERIOD_S:
+                self._last_interval_request_s[i] = now_s
+                self.links.request_interval(i, MSG_LOCAL_POSITION_NED, self.period_s)
+                self.links.request_interval(i, MSG_ATTITUDE, self.period_s)
+        ready = self.state.has_position()
+        if ready.all():
+            for track in self.tracks:
+                track.role = Role.COMMANDED
+            self.state.freeze_origins()
+            self._hold_initial_yaw()
+            self._enter(Phase.STREAM, now_s)
+            return self._idle()
+        if now_s - self.phase_start_s > CONNECT_TIMEOUT_S:
+            missing = [v.name for v, ok in zip(self.config.vehicles, ready) if not ok]
+            self._fail(f"no heartbeat or position from {', '.join(missing)} within {CONNECT_TIMEOUT_S:g} s", now_s)
+        return self._no_stream()
+
+    def _hold_initial_yaw(self) -> None:
+        if self.config.yaw.policy == "hold_initial":
+            self.formation_yaw = self.state.euler_enu()[:, 2].copy()
+
+    def _stream(self, now_s: float) -> TickPlan:
+        if now_s - self.phase_start_s >= PRESTREAM_S:
+            self._enter(Phase.OFFBOARD, now_s)
+        return self._idle()
+
+    def _offboard(self, now_s: float) -> TickPlan:
+        pending = False
+        for i in self._indices(Role.COMMANDED):
+            if self.tracks[i].seen_external:
+                continue
+            pending = True
+            if self._due(i, now_s):
+                mode = self.state.modes[i]
+                armed = bool(mode is not None and mode.armed)
+                self.links.send_command(i, self.state.autopilots[i].external_control_command(armed))
+        if not pending and self._indices(Role.COMMANDED).size:
+            self._enter(Phase.ARM, now_s)
+        elif now_s - self.phase_start_s > MODE_TIMEOUT_S:
+            self._fail(f"OFFBOARD not reached within {MODE_TIMEOUT_S:g} s", now_s)
+        return self._idle()
+
+    def _arm(self, now_s: float) -> TickPlan:
+        commanded = self._indices(Role.COMMANDED)
+        armed = self.state.armed()
+        for i in commanded:
+            if not armed[i] and self._due(i, now_s):
+                self.links.send_command(i, self.state.autopilots[i].arm_command())
+        if commanded.size and armed[commanded].all():
+            self._start_takeoff(now_s)
+            return self._takeoff_step(now_s)
+        if now_s - self.phase_start_s > MODE_TIMEOUT_S:
+            self._fail(f"not every vehicle armed within {MODE_TIMEOUT_S:g} s", now_s)
+        return self._idle()
+
+    def _start_takeoff(self, now_s: float) -> None:
+        starts = self.state.positions_enu()
+        climb = max(self.config.takeoff_altitude_m - float(starts[:, 2].min()), TAKEOFF_MIN_CLIMB_M)
+        centre = starts.mean(axis=0)
+        reference = WaypointTrajectory((tuple(centre), tuple(centre + (0.0, 0.0, climb))), TAKEOFF_SPEED_MPS)
+        self._takeoff = (reference, tracking_formation(self.state.count, starts - centre, self.config.gains))
+        self._enter(Phase.TAKEOFF, now_s)
+
+    def _takeoff_step(self, now_s: float) -> TickPlan:
+        assert self._takeoff is not None
+        reference, formation = self._takeoff
+        elapsed = now_s - self.phase_start_s
+        commanded = self._indices(Role.COMMANDED)
+        if commanded.size == 0:
+            self._fail("no vehicle left to fly", now_s)
+            return self._no_stream()
+        leader = reference.sample(elapsed)
+        if elapsed >= reference.duration_s:
+            targets = leader[0] + formation.offsets[commanded]
+            error = np.linalg.norm(self.state.positions_enu()[commanded] - targets, axis=1)
+            speed = np.linalg.norm(self.state.velocities_enu()[commanded], axis=1)
+            settled = bool((error < TAKEOFF_POSITION_TOLERANCE_M).all() and (speed < TAKEOFF_SPEED_TOLERANCE_MPS).all())
+            if settled or elapsed >= reference.duration_s + TAKEOFF_SETTLE_TIMEOUT_S:
+                self._start_formation(now_s)
+                return self._formation_step(now_s)
+        sub = Formation(formation.graph.without(np.flatnonzero(~np.isin(np.arange(self.state.count), commanded))),
+                        formation.offsets[commanded], np.zeros(3), formation.gains)
+        return TickPlan(commanded, sub, leader)
+
+    def _start_formation(self, now_s: float) -> None:
+        self.record.formation_start_s = now_s
+        self.record.formation_start_state = {
+            "positions_enu_m": self.state.positions_enu().tolist(),
+            "velocities_enu_mps": self.state.velocities_enu().tolist(),
+            "euler_enu_rad": self.state.euler_enu().tolist(),
+        }
+        self._enter(Phase.FORMATION, now_s)
+
+    def formation_time(self, now_s: float) -> float:
+        """Leader time τ: seconds since the formation phase began (0 before it)."""
+        start = self.record.formation_start_s
+        return 0.0 if start is None else now_s - start
+
+    def membership(self, now_s: float) -> failsafe.Membership:
+        """The formation on the vehicles still commanded, recomputed when that set changes;
+        vehicles it cuts off from the leader are landed (policy ``land``)."""
+        while True:
+            remaining = np.array([t.role is Role.COMMANDED for t in self.tracks])
+            key = tuple(np.flatnonzero(remaining).tolist())
+            if self._membership is not None and key == self._membership_key:
+                return self._membership
+            membership = failsafe.formation_without(
+                self.config.graph, self.config.offsets, self.config.gains, remaining,
+                self.config.failsafe.on_disconnect, self.config.scheme)
+            self._membership, self._membership_key = membership, key
+            for i in membership.repinned:
+                self._event(f"{now_s:.2f} s: {self.config.vehicles[i].name} pinned to the leader")
+            for i in membership.to_land:
+                self._land_vehicle(int(i), now_s, "cut off from the leader")
+
+    def _formation_step(self, now_s: float) -> TickPlan:
+        tau = self.formation_time(now_s)
+        duration = self.config.duration_s
+        if duration is not None and tau >= duration:
+            self.request_stop("end of the trajectory")
+            self._begin_landing(now_s)
+            return self._no_stream()
+        membership = self.membership(now_s)
+        if membership.members.size == 0:
+            self._fail("no vehicle left in the formation", now_s)
+            return self._no_stream()
+        return TickPlan(membership.members, membership.formation, self.config.leader.sample(tau))
+
+    def _land_vehicle(self, vehicle: int, now_s: float, reason: str) -> None:
+        track = self.tracks[vehicle]
+        track.role = Role.LANDING
+        track.last_command_s = -math.inf
+        self._event(f"{now_s:.2f} s: {self.config.vehicles[vehicle].name} landing: {reason}")
+        self._send_land(vehicle, now_s)
+
+    def _send_land(self, vehicle: int, now_s: float) -> None:
+        if self._due(vehicle, now_s):
+            self.links.send_command(vehicle, self.state.autopilots[vehicle].land_command())
+
+    def _begin_landing(self, now_s: float) -> None:
+        armed = self.state.armed()
+        for i, track in enumerate(self.tracks):
+            if track.role is Role.COMMANDED:
+                if armed[i]:
+                    self._land_vehicle(i, now_s, self.stop_reason or "landing")
+                else:
+                    track.role = Role.LANDED
+                    track.reason = "never took off"
+            elif track.role is Role.WAITING:
+                track.role = Role.LANDED
+                track.reason = "never connected"
+        self._enter(Phase.LAND, now_s)
+
+    def _land_step(self, now_s: float) -> TickPlan:
+        landing = self._indices(Role.LANDING)
+        for i in landing:
+            if not self.tracks[i].seen_land:
+                self._send_land(int(i), now_s)
+        if landing.size == 0:
+            self._finish(now_s)
+        elif now_s - self.phase_start_s > LAND_TIMEOUT_S:
+            names = ", ".join(self.config.vehicles[i].name for i in landing)
+            self.record.failure = self.record.failure or f"{names} did not disarm within {LAND_TIMEOUT_S:g} s"
+            self._finish(now_s)
+        return self._no_stream()
+
+    def _finish(self, now_s: float) -> None:
+        self.record.outcome = self.stop_reason or "done"
+        self._enter(Phase.DONE, now_s)
+
+    def _done(self, now_s: float) -> TickPlan:
+        return self._no_stream()
+
+    @property
+    def finished(self) -> bool:
+        """True once every vehicle we landed is disarmed (or the landing timed out)."""
+        return self.phase is Phase.DONE

@@ -1,0 +1,168 @@
+"""The vehicles as the supervisor last heard them: a cache fed by the links, read by the tick.
+
+Hot fields (position, velocity, attitude, their times) live in ``(n, 3)`` / ``(n,)`` numpy
+arrays, raw as MAVLink carries them (local NED, FRD Euler angles), and are converted for the
+whole fleet at once when the tick reads them: :meth:`FleetState.positions_enu` and friends go
+through :mod:`ftf_offboard.frames` and add each vehicle's origin offset, which brings every
+vehicle's own local frame (PX4's EKF origin, where it booted) into the one formation frame.
+
+The origin offset of vehicle i is configured, or measured while it is on the ground:
+origin_i = enu_from_geodetic(GLOBAL_POSITION_INT_i, formation origin) − LOCAL_POSITION_NED_i
+(in ENU). Without a configured formation origin, the first global position heard becomes it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ftf_offboard import frames
+from ftf_offboard.frames import GeodeticOrigin
+from ftf_offboard.supervisor.autopilot import Autopilot, VehicleMode
+from ftf_offboard.supervisor.clock import Clock
+
+MSG_HEARTBEAT = 0
+MSG_ATTITUDE = 30
+MSG_LOCAL_POSITION_NED = 32
+MSG_GLOBAL_POSITION_INT = 33
+MSG_COMMAND_ACK = 77
+MSG_EXTENDED_SYS_STATE = 245
+MSG_STATUSTEXT = 253
+
+MAV_LANDED_STATE_ON_GROUND = 1
+
+_MS_PER_S = 1000.0
+_DEGE7_PER_DEG = 1e7
+_MM_PER_M = 1000.0
+
+
+@dataclass
+class VehicleEvents:
+    """What one vehicle said that the sequencer consumes: command results and status texts."""
+
+    acks: dict[int, int] = field(default_factory=dict)
+    """Latest COMMAND_ACK result by MAV_CMD id."""
+    texts: list[str] = field(default_factory=list)
+    """STATUSTEXT messages not yet shown."""
+
+
+class FleetState:
+    """Latest telemetry of ``n`` vehicles, by formation index.
+
+    Args:
+        autopilots: one adapter per vehicle (decodes its HEARTBEATs).
+        clock: the control clock; told of every complete (position + attitude) sample.
+        origin: formation geodetic origin, or None to take the first global position heard.
+        configured_origins: per vehicle, its local origin in the formation frame (ENU m), or
+            None to measure it.
+    """
+
+    def __init__(self, autopilots: Sequence[Autopilot], clock: Clock, origin: GeodeticOrigin | None,
+                 configured_origins: Sequence[tuple[float, float, float] | None]) -> None:
+        n = len(autopilots)
+        self.count = n
+        self.autopilots = list(autopilots)
+        self.clock = clock
+        self.origin = origin
+        self.position_ned = np.zeros((n, 3))
+        self.velocity_ned = np.zeros((n, 3))
+        self.euler_ned = np.zeros((n, 3))
+        self.position_time_s = np.full(n, -np.inf)
+        self.attitude_time_s = np.full(n, -np.inf)
+        self.sample_clock_s = np.full(n, -np.inf)
+        """Clock time of each vehicle's latest complete sample (for link age)."""
+        self.modes: list[VehicleMode | None] = [None] * n
+        self.heartbeats = np.zeros(n, dtype=np.int64)
+        self.landed_state = np.zeros(n, dtype=np.int64)
+        self.global_position = np.full((n, 3), np.nan)
+        """lat (deg), lon (deg), alt AMSL (m) of the latest GLOBAL_POSITION_INT."""
+        self.origin_enu = np.zeros((n, 3))
+        self.origin_known = np.zeros(n, dtype=bool)
+        for i, configured in enumerate(configured_origins):
+            if configured is not None:
+                self.origin_enu[i] = configured
+                self.origin_known[i] = True
+        self.origin_frozen = np.zeros(n, dtype=bool)
+        self.origin_frozen[:] = self.origin_known
+        self.events = [VehicleEvents() for _ in range(n)]
+        self.messages = np.zeros(n, dtype=np.int64)
+
+    def handle(self, vehicle: int, message: object, component: int) -> None:
+        """Fold one message from ``vehicle`` (component ``component``) into the cache."""
+        self.messages[vehicle] += 1
+        message_id = message.get_msgId()  # type: ignore[attr-defined]
+        if message_id == MSG_ATTITUDE:
+            m = message
+            self.euler_ned[vehicle] = (m.roll, m.pitch, m.yaw)  # type: ignore[attr-defined]
+            self.attitude_time_s[vehicle] = m.time_boot_ms / _MS_PER_S  # type: ignore[attr-defined]
+            self._sampled(vehicle)
+        elif message_id == MSG_LOCAL_POSITION_NED:
+            m = message
+            self.position_ned[vehicle] = (m.x, m.y, m.z)  # type: ignore[attr-defined]
+            self.velocity_ned[vehicle] = (m.vx, m.vy, m.vz)  # type: ignore[attr-defined]
+            self.position_time_s[vehicle] = m.time_boot_ms / _MS_PER_S  # type: ignore[attr-defined]
+            self._sampled(vehicle)
+        elif message_id == MSG_HEARTBEAT:
+            if component == 1:
+                m = message
+                self.modes[vehicle] = self.autopilots[vehicle].decode(
+                    m.base_mode, m.custom_mode)  # type: ignore[attr-defined]
+                self.heartbeats[vehicle] += 1
+        elif message_id == MSG_GLOBAL_POSITION_INT:
+            m = message
+            self.global_position[vehicle] = (m.lat / _DEGE7_PER_DEG, m.lon / _DEGE7_PER_DEG,  # type: ignore[attr-defined]
+                                             m.alt / _MM_PER_M)  # type: ignore[attr-defined]
+            self._measure_origin(vehicle)
+        elif message_id == MSG_EXTENDED_SYS_STATE:
+            self.landed_state[vehicle] = message.landed_state  # type: ignore[attr-defined]
+        elif message_id == MSG_COMMAND_ACK:
+            self.events[vehicle].acks[message.command] = message.result  # type: ignore[attr-defined]
+        elif message_id == MSG_STATUSTEXT:
+            self.events[vehicle].texts.append(str(message.text))  # type: ignore[attr-defined]
+
+    def _sampled(self, vehicle: int) -> None:
+        """Tell the clock when both position and attitude have reached a new time."""
+        sample_time = min(self.position_time_s[vehicle], self.attitude_time_s[vehicle])
+        if np.isfinite(sample_time):
+            self.sample_clock_s[vehicle] = self.clock.observe(vehicle, float(sample_time))
+
+    def _measure_origin(self, vehicle: int) -> None:
+        """Measure the vehicle's local-origin offset while it is still allowed to change."""
+        if self.origin_frozen[vehicle] or not np.isfinite(self.position_time_s[vehicle]):
+            return
+        lat, lon, alt = self.global_position[vehicle]
+        if self.origin is None:
+            self.origin = GeodeticOrigin(float(lat), float(lon), float(alt))
+        here = frames.enu_from_geodetic(lat, lon, alt, self.origin)
+        self.origin_enu[vehicle] = here - frames.ned_to_enu(self.position_ned[vehicle])
+        self.origin_known[vehicle] = True
+
+    def freeze_origins(self) -> None:
+        """Stop measuring origins (called once the vehicles are about to take off)."""
+        self.origin_frozen[:] = True
+
+    def has_position(self) -> np.ndarray:
+        """``(n,)`` True where a heartbeat, a complete sample and the origin are known."""
+        return (self.heartbeats > 0) & np.isfinite(self.sample_clock_s) & self.origin_known
+
+    def link_age_s(self, now_s: float) -> np.ndarray:
+        """``(n,)`` clock seconds since each vehicle's latest complete sample (inf before one)."""
+        return now_s - self.sample_clock_s
+
+    def positions_enu(self) -> np.ndarray:
+        """``(n, 3)`` positions in the formation frame, ENU metres."""
+        return frames.ned_to_enu(self.position_ned) + self.origin_enu
+
+    def velocities_enu(self) -> np.ndarray:
+        """``(n, 3)`` velocities, ENU m/s."""
+        return frames.ned_to_enu(self.velocity_ned)
+
+    def euler_enu(self) -> np.ndarray:
+        """``(n, 3)`` attitudes as ENU/FLU Z-Y-X Euler angles, radians."""
+        return frames.euler_ned_to_enu(self.euler_ned)
+
+    def armed(self) -> np.ndarray:
+        """``(n,)`` armed flag of each vehicle's latest heartbeat (False before one)."""
+        return np.array([m is not None and m.armed for m in self.modes], dtype=bool)
