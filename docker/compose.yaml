@@ -1,0 +1,43 @@
+# PX4 SITL x3 (SIH quadx, headless) + mosquitto + the ftf-offboard supervisor, host networking.
+#   docker compose -f docker/compose.yaml up --build
+# Instance i: MAV_SYS_ID i+1, offboard API link to 127.0.0.1:14540+i (as sitl/px4_sitl_3.toml).
+# Logs land in docker/runs/. Watch the bus with: mosquitto_sub -t 'ftf/#' -v
+# UNTESTED: Docker does not run on the machine this project was built on; the PX4 image and
+# entrypoint details come from PX4's Tools/packaging/containers (px4io/px4-sitl, PX4 >= v1.17).
+# Host networking needs Linux; on Docker Desktop see docker/README.md.
+
+x-px4: &px4
+  image: px4io/px4-sitl:${PX4_SITL_TAG:-latest}
+  network_mode: host
+  environment:
+    PX4_SIM_MODEL: sihsim_quadx
+  restart: "no"
+
+services:
+  px4_0:
+    <<: *px4
+    command: ["-i", "0", "-d"]
+  px4_1:
+    <<: *px4
+    command: ["-i", "1", "-d"]
+  px4_2:
+    <<: *px4
+    command: ["-i", "2", "-d"]
+
+  mosquitto:
+    image: eclipse-mosquitto:2
+    network_mode: host
+    volumes:
+      - ./mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+
+  supervisor:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    network_mode: host
+    depends_on: [px4_0, px4_1, px4_2, mosquitto]
+    volumes:
+      - ./runs:/app/runs
+    # The supervisor waits for every vehicle's heartbeat and position itself; the sleep gives
+    # PX4 time to boot and its estimator time to get a GPS origin first.
+    entrypoint: ["sh", "-c", "sleep 15 && exec ftf-offboard fly /app/docker/formation.toml"]
