@@ -17,7 +17,7 @@ def formation_error_norms(positions: ArrayLike, offsets: ArrayLike,
     offsets_array = np.asarray(offsets, dtype=float)
     leader = np.asarray(leader_position, dtype=float)[..., None, :]
     error = (np.asarray(positions, dtype=float) - leader - offsets_array
-             + offsets_array.mean(axis=0))
+             + np.add.reduce(offsets_array, axis=0) / len(offsets_array))
     return np.linalg.norm(error, axis=-1)
 
 

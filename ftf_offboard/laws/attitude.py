@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -39,19 +40,30 @@ class AttitudeGains:
         """β2' = 2β1'/(1 + β1')."""
         return 2.0 * self.beta1_prime / (1.0 + self.beta1_prime)
 
+    @cached_property
+    def column_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(6,)`` gains (ap ×3, ad ×3), exponents (β1 ×3, β2 ×3) and (β1' ×3, β2' ×3) for the
+        columns of [Θ_d − Θ, Θ̇_d − Θ̇]."""
+        return (np.repeat([self.ap, self.ad], 3), np.repeat([self.beta1, self.beta2], 3),
+                np.repeat([self.beta1_prime, self.beta2_prime], 3))
+
 
 def control_effectiveness(inertia: ArrayLike, arm_length: ArrayLike,
                           yaw_coefficient: ArrayLike) -> np.ndarray:
-    """Angular acceleration per unit torque command of (3): (l/J_1, l/J_2, c/J_3), ``(n|1, 3)``.
+    """Angular acceleration per unit torque command of (3): (l/J_1, l/J_2, c/J_3).
 
     ``inertia`` kg·m² ``(3,)`` or ``(n, 3)``; ``arm_length`` m and ``yaw_coefficient`` scalars or
-    ``(n,)``. Multiply τ by it to get the control's rad/s² (the observer's ``control_accel``).
+    ``(n,)``. Returns ``(3,)`` when every argument is shared, else ``(n, 3)``. Multiply τ by it
+    to get the control's rad/s² (the observer's ``control_accel``).
     """
-    inertia_array = np.atleast_2d(np.asarray(inertia, dtype=float))
-    arm = np.reshape(np.asarray(arm_length, dtype=float), (-1, 1))
-    yaw = np.reshape(np.asarray(yaw_coefficient, dtype=float), (-1, 1))
-    lever = np.concatenate(np.broadcast_arrays(arm, arm, yaw), axis=1)
-    return lever / inertia_array
+    arm = np.asarray(arm_length, dtype=float)
+    yaw = np.asarray(yaw_coefficient, dtype=float)
+    if arm.ndim == 0 and yaw.ndim == 0:
+        lever = np.array([arm, arm, yaw])
+    else:
+        arm, yaw = np.broadcast_arrays(arm, yaw)
+        lever = np.stack([arm, arm, yaw], axis=-1)
+    return lever / np.asarray(inertia, dtype=float)
 
 
 def attitude_torque(angles: ArrayLike, rates: ArrayLike, angles_desired: ArrayLike,
@@ -73,10 +85,9 @@ def attitude_torque(angles: ArrayLike, rates: ArrayLike, angles_desired: ArrayLi
     angle_error = wrap_angle(np.asarray(angles_desired, dtype=float)
                              - np.asarray(angles, dtype=float))
     rate_error = np.asarray(rates_desired, dtype=float) - np.asarray(rates, dtype=float)
-    angular_accel = (np.asarray(accel_desired, dtype=float)
-                     + gains.ap * (sig(angle_error, gains.beta1)
-                                   + sig(angle_error, gains.beta1_prime))
-                     + gains.ad * (sig(rate_error, gains.beta2)
-                                   + sig(rate_error, gains.beta2_prime))
+    errors = np.concatenate([angle_error, rate_error], axis=-1)
+    weights, near_zero, far_from_zero = gains.column_terms
+    feedback = weights * (sig(errors, near_zero) + sig(errors, far_from_zero))
+    angular_accel = (np.asarray(accel_desired, dtype=float) + feedback[..., :3] + feedback[..., 3:]
                      - np.asarray(disturbance_estimate, dtype=float))
     return angular_accel / control_effectiveness(inertia, arm_length, yaw_coefficient)

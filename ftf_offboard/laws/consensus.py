@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -51,6 +52,12 @@ class ConsensusGains:
         """α2' = 2α1'/(1 + α1'), the velocity exponent paired with α1' (Theorem 1)."""
         return 2.0 * self.alpha1_prime / (1.0 + self.alpha1_prime)
 
+    @cached_property
+    def column_exponents(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(6,)`` exponents (α1 ×3, α2 ×3) and (α1' ×3, α2' ×3) for the columns of [e, ė]."""
+        return (np.repeat([self.alpha1, self.alpha2], 3),
+                np.repeat([self.alpha1_prime, self.alpha2_prime], 3))
+
 
 def check_scheme(scheme: str) -> str:
     """Return ``scheme`` if it is one of :data:`SCHEMES`, else raise ``ValueError`` naming them."""
@@ -69,18 +76,18 @@ def tracking_error(positions: ArrayLike, velocities: ArrayLike, offsets: ArrayLi
     """
     offsets_array = np.asarray(offsets, dtype=float)
     error = (np.asarray(positions, dtype=float) - np.asarray(leader_position, dtype=float)
-             - offsets_array + offsets_array.mean(axis=0))
+             - offsets_array + np.add.reduce(offsets_array, axis=0) / len(offsets_array))
     error_rate = np.asarray(velocities, dtype=float) - np.asarray(leader_velocity, dtype=float)
     return error, error_rate
 
 
-def _exponent_pairs(gains: ConsensusGains, scheme: str) -> tuple[tuple[float, float], ...]:
-    """(position exponent, velocity exponent) of each term pair of (10) for ``scheme``."""
+def _exponent_rows(gains: ConsensusGains, scheme: str) -> tuple[np.ndarray | float, ...]:
+    """Exponents of each term pair of (10) for ``scheme``, one per column of [e, ė] ``(…, 6)``."""
     if scheme == "fixed_time":
-        return ((gains.alpha1, gains.alpha2), (gains.alpha1_prime, gains.alpha2_prime))
+        return gains.column_exponents
     if scheme == "finite_time":
-        return ((gains.alpha1, gains.alpha2),)
-    return ((1.0, 1.0), (1.0, 1.0))
+        return gains.column_exponents[:1]
+    return (1.0, 1.0)
 
 
 def consensus_acceleration(positions: ArrayLike, velocities: ArrayLike, graph: Graph,
@@ -96,28 +103,22 @@ def consensus_acceleration(positions: ArrayLike, velocities: ArrayLike, graph: G
     with −b_i on all four leader terms (the reading the proof (14)–(17) needs; SPEC.md). Inputs
     as :func:`tracking_error`, ``leader_acceleration`` ``(3,)`` m/s², ``graph`` with
     ``graph.n == n``. ``scheme`` picks the exponents (:data:`SCHEMES`); unknown → ValueError.
-    Cost O(n + edges).
+    Cost O(n + edges): each exponent is applied once to the stacked edge and leader errors.
     """
-    pairs = _exponent_pairs(gains, check_scheme(scheme))
+    rows = _exponent_rows(gains, check_scheme(scheme))
     error, error_rate = tracking_error(positions, velocities, offsets, leader_position,
                                        leader_velocity)
     if error.shape != (graph.n, 3):
         raise ValueError(f"consensus_acceleration: states are {error.shape}, graph has "
                          f"{graph.n} vehicles")
-    edge_error = error[graph.edges_i] - error[graph.edges_j]
-    edge_rate = error_rate[graph.edges_i] - error_rate[graph.edges_j]
-    position_terms = np.zeros_like(edge_error)
-    rate_terms = np.zeros_like(edge_rate)
-    leader_position_terms = np.zeros_like(error)
-    leader_rate_terms = np.zeros_like(error_rate)
-    for position_exponent, rate_exponent in pairs:
-        position_terms += sig(edge_error, position_exponent)
-        rate_terms += sig(edge_rate, rate_exponent)
-        leader_position_terms += sig(error, position_exponent)
-        leader_rate_terms += sig(error_rate, rate_exponent)
-    pins = graph.pins[:, None]
-    position_sum = graph.neighbour_sum(position_terms) + pins * leader_position_terms
-    rate_sum = graph.neighbour_sum(rate_terms) + pins * leader_rate_terms
+    own = np.concatenate([error, error_rate], axis=1)
+    stacked = np.concatenate([own[graph.edges_i] - own[graph.edges_j], own])
+    terms = sig(stacked, rows[0])
+    for exponents in rows[1:]:
+        terms += sig(stacked, exponents)
+    edge_count = graph.edges_i.size
+    sums = graph.neighbour_sum(terms[:edge_count]) + graph.pins[:, None] * terms[edge_count:]
     kp = np.reshape(gains.kp, (-1, 1))
     kd = np.reshape(gains.kd, (-1, 1))
-    return -kp * position_sum - kd * rate_sum + np.asarray(leader_acceleration, dtype=float)
+    return (-kp * sums[:, :3] - kd * sums[:, 3:]
+            + np.asarray(leader_acceleration, dtype=float))

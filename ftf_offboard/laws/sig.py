@@ -10,16 +10,25 @@ def sig(x: ArrayLike, a: ArrayLike) -> np.ndarray:
     """Return ``sign(x)·|x|^a`` element-wise, with ``sign(0) = 0`` so ``sig^a(0) = 0``.
 
     Used throughout the paper (notation before eq. 10). ``x`` has any shape; ``a`` is a scalar
-    or broadcasts against ``x``. Exact zeros are masked out of the power, which is both the
-    definition (``0^a`` is never evaluated, so ``a ≤ 0`` is safe there) and 3.6× faster in
-    numpy than raising zeros to a fractional power. ``a == 1`` returns a float copy of ``x``.
-    The input is never modified.
+    or broadcasts against ``x`` (e.g. one exponent per column). When ``x`` has exact zeros they
+    are masked out of the power: that is the definition (``0^a`` is never evaluated, so
+    ``a ≤ 0`` is safe there) and 3.6× faster in numpy than raising zeros to a fractional power;
+    without zeros the plain power is used, which avoids the mask's fixed cost on small arrays.
+    A scalar ``a == 1`` returns a float copy of ``x``. The input is never modified.
     """
     values = np.asarray(x, dtype=float)
-    exponent = np.asarray(a, dtype=float)
+    if values.ndim == 0:
+        return sig(values.reshape(1), a).reshape(())
+    exponent = a if isinstance(a, np.ndarray) else np.asarray(a, dtype=float)
     if exponent.ndim == 0 and exponent == 1.0:
         return values.copy()
     magnitude = np.abs(values)
-    result = np.zeros(np.broadcast_shapes(values.shape, exponent.shape))
-    np.power(magnitude, exponent, out=result, where=magnitude > 0.0)
+    fits_in_place = exponent.ndim == 0 or (
+        exponent.ndim <= values.ndim and values.shape[values.ndim - exponent.ndim:]
+        == exponent.shape)
+    if fits_in_place and np.count_nonzero(magnitude) == magnitude.size:
+        result = np.power(magnitude, exponent, out=magnitude)
+    else:
+        result = np.zeros(np.broadcast_shapes(values.shape, exponent.shape))
+        np.power(magnitude, exponent, out=result, where=magnitude > 0.0)
     return np.copysign(result, values, out=result)

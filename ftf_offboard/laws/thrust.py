@@ -57,14 +57,15 @@ def limit_acceleration(mu: ArrayLike, limits: ActuatorLimits,
     """
     specific_thrust = np.array(mu, dtype=float, copy=True)
     specific_thrust[..., 2] += g
-    vertical = np.clip(specific_thrust[..., 2], limits.min_vertical_accel_mps2,
-                       limits.max_accel_mps2)
+    vertical = np.minimum(np.maximum(specific_thrust[..., 2], limits.min_vertical_accel_mps2),
+                          limits.max_accel_mps2)
     horizontal = specific_thrust[..., :2]
     horizontal_norm = np.hypot(horizontal[..., 0], horizontal[..., 1])
     horizontal_max = np.minimum(vertical * math.tan(limits.max_tilt_rad),
                                 np.sqrt(limits.max_accel_mps2 ** 2 - vertical ** 2))
-    scale = np.where(horizontal_norm > horizontal_max,
-                     horizontal_max / np.maximum(horizontal_norm, np.finfo(float).tiny), 1.0)
+    too_large = horizontal_norm > horizontal_max
+    scale = np.divide(horizontal_max, horizontal_norm, out=np.ones_like(horizontal_norm),
+                      where=too_large)
     specific_thrust[..., :2] = horizontal * scale[..., None]
     specific_thrust[..., 2] = vertical - g
     return specific_thrust
