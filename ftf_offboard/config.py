@@ -51,9 +51,9 @@ DISCONNECT_POLICIES = ("repin", "land")
 
 LEADER_KINDS = ("hold", "line", "circle", "lemniscate", "waypoints")
 TOPOLOGIES = ("path", "ring", "complete")
-
-MAX_SYSTEMS_PER_LINK = 254
-"""MAVLink system ids 1–255, one byte: at most this many vehicles on one connection."""
+TOP_LEVEL_TABLES = (
+    "mission", "origin", "vehicles", "formation", "leader", "control", "safety", "failsafe", "mqtt",
+)
 
 MIN_CONTROL_RATE_HZ = 2.0
 """PX4 leaves OFFBOARD when setpoints arrive slower than 2 Hz (COM_OF_LOSS_T proof of life)."""
@@ -222,6 +222,7 @@ def load_config(path: str | os.PathLike[str], *, probe_ports: bool = True) -> Fl
 def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     """Validate an already parsed TOML document; ``source`` names it in errors."""
     root = Table(source, "", data)
+    root.expect_only(TOP_LEVEL_TABLES)
     mission = root.table("mission")
     takeoff_altitude_m = mission.number("takeoff_altitude_m", DEFAULT_TAKEOFF_ALTITUDE_M, POSITIVE)
     mission_duration_s = mission.optional_number("duration_s", POSITIVE)
@@ -250,10 +251,10 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     failsafe = _failsafe(root.table("failsafe"))
     mqtt_table = root.table("mqtt")
     mqtt = _mqtt(mqtt_table, Path(source).stem) if "mqtt" in root else None
-    root.finish()
 
     duration_s = mission_duration_s if mission_duration_s is not None else leader.duration_s
-    _check_flight_fits_safety(root, leader, offsets, takeoff_altitude_m, duration_s, safety)
+    _check_takeoff_points_fit_safety(root, vehicles, takeoff_altitude_m, safety)
+    _check_flight_fits_safety(root, leader, offsets, names, takeoff_altitude_m, duration_s, safety)
     return FlightConfig(
         source=Path(source), vehicles=vehicles, graph=graph, offsets=offsets, formation_shape=shape,
         leader=leader, gains=gains, scheme=scheme, control_rate_hz=rate_hz, yaw=yaw, limits=limits,
@@ -557,7 +558,7 @@ _UNBOUNDED_CHECK_HORIZON_S = 600.0
 
 
 def _check_flight_fits_safety(
-    root: Table, leader: Trajectory, offsets: np.ndarray, takeoff_altitude_m: float,
+    root: Table, leader: Trajectory, offsets: np.ndarray, names: tuple[str, ...], takeoff_altitude_m: float,
     duration_s: float | None, safety: SafetyConfig,
 ) -> None:
     """The planned formation p_d(t) + Δ_i − Δ̄ must stay in the geofence, above the minimum
@@ -576,9 +577,30 @@ def _check_flight_fits_safety(
         targets = position + centred
         outside = np.any((targets < fence_min) | (targets > fence_max), axis=1)
         if outside.any():
-            raise root.error("leader", f"the formation leaves safety's geofence at t = {t:.1f} s (vehicle {int(np.argmax(outside))} at {np.round(targets[np.argmax(outside)], 2).tolist()})")
+            first = int(np.argmax(outside))
+            raise root.error(
+                "leader",
+                f"the formation leaves safety's geofence at t = {t:.1f} s "
+                f"({names[first]!r} at {np.round(targets[first], 2).tolist()})",
+            )
         if np.any(targets[:, 2] < safety.min_altitude_m):
             raise root.error("leader", f"the formation goes below safety.min_altitude_m = {safety.min_altitude_m:g} at t = {t:.1f} s")
+
+
+def _check_takeoff_points_fit_safety(
+    root: Table, vehicles: tuple[VehicleConfig, ...], takeoff_altitude_m: float, safety: SafetyConfig
+) -> None:
+    """A configured local origin, climbed to the takeoff altitude, must be inside the geofence."""
+    fence_min, fence_max = np.array(safety.geofence_min_m), np.array(safety.geofence_max_m)
+    for k, vehicle in enumerate(vehicles):
+        if vehicle.origin_enu_m is None:
+            continue
+        takeoff_point = np.array(vehicle.origin_enu_m) + np.array([0.0, 0.0, takeoff_altitude_m])
+        if np.any((takeoff_point < fence_min) | (takeoff_point > fence_max)):
+            raise root.error(
+                f"vehicles[{k}].origin_enu_m",
+                f"vehicle {vehicle.name!r} would take off to {takeoff_point.tolist()}, outside safety's geofence",
+            )
 
 
 def check_connections_available(config: FlightConfig) -> None:

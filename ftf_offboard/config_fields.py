@@ -177,11 +177,21 @@ class Table:
             raise self.error(key, f"expected one or more [[{self.field(key)}]] tables")
         return [Table(self.source, f"{self.field(key)}[{k}]", v) for k, v in enumerate(value)]
 
+    def expect_only(self, allowed: tuple[str, ...]) -> None:
+        """Raise on the first key not in ``allowed``, before any is read (for the top level,
+        where a misspelt table would otherwise first show up as another table's missing field)."""
+        for key in self._data:
+            if key not in allowed:
+                raise self._unknown(key, allowed)
+
+    def _unknown(self, key: str, known: tuple[str, ...] | list[str]) -> UsageError:
+        """The unknown-key error, with the closest known key or the list of known ones."""
+        close = difflib.get_close_matches(key, known, n=1)
+        hint = f"did you mean '{close[0]}'?" if close else f"expected one of: {', '.join(sorted(known))}"
+        return self.error(key, f"unknown key ({hint})")
+
     def finish(self) -> None:
         """Raise on the first key that was never read: unknown keys are errors, not ignored."""
         for key in self._data:
             if key not in self._read:
-                known = sorted(self._read)
-                close = difflib.get_close_matches(key, known, n=1)
-                hint = f"did you mean '{close[0]}'?" if close else f"expected one of: {', '.join(known)}"
-                raise self.error(key, f"unknown key ({hint})")
+                raise self._unknown(key, sorted(self._read))
