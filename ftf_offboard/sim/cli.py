@@ -1,0 +1,132 @@
+"""``ftf-offboard sim``: host N simulated PX4-like quadrotors on MAVLink/UDP until stopped.
+
+When every socket is bound it prints one line, ``ready: N vehicles ...``, to stdout (flushed),
+so a parent process knows it can connect. SIGINT or SIGTERM stop it cleanly (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+
+from ftf_offboard.errors import UsageError
+from ftf_offboard.sim.swarm import Swarm, SwarmOptions
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Declare the ``sim`` arguments."""
+    parser.add_argument("--count", type=int, default=1, help="number of vehicles (default 1)")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind and send to (default 127.0.0.1)")
+    parser.add_argument("--target-base-port", type=int, default=14540,
+                        help="vehicle i sends to this port + i (default 14540, PX4's API port)")
+    parser.add_argument("--single-target-port", action="store_true",
+                        help="every vehicle sends to --target-base-port (as PX4 does from instance 10 on)")
+    parser.add_argument("--bind-base-port", type=int, default=14580,
+                        help="vehicle i binds this port + i (default 14580)")
+    parser.add_argument("--gcs-port", type=int, default=None,
+                        help="also stream to this ground-station port (QGroundControl: 14550)")
+    parser.add_argument("--sysid-base", type=int, default=1, help="system id of vehicle 0 (default 1)")
+    parser.add_argument("--initial-positions", default=None, metavar="X,Y,Z;X,Y,Z",
+                        help="start points in the world ENU frame, m, one triple per vehicle")
+    parser.add_argument("--home", default=None, metavar="LAT,LON,ALT",
+                        help="geodetic world origin (default PX4 SITL's 47.397742,8.545594,488)")
+    parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="advance time only as streamed setpoints arrive (deterministic tests)")
+    parser.add_argument("--lockstep-period", type=float, default=0.02, metavar="S",
+                        help="lockstep period, s (default 0.02)")
+    parser.add_argument("--physics-rate", type=int, default=1000, metavar="HZ",
+                        help="physics and attitude-loop rate (default 1000)")
+    parser.add_argument("--no-disturbances", action="store_true", help="switch the paper's disturbances off")
+    parser.add_argument("--signing-key", default=None, metavar="HEX",
+                        help="MAVLink 2 signing key, 64 hex digits: reject unsigned frames")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="set a parameter on every vehicle (repeatable)")
+
+
+def _positions(text: str | None) -> list[list[float]] | None:
+    if text is None:
+        return None
+    try:
+        return [[float(v) for v in triple.split(",")] for triple in text.split(";") if triple.strip()]
+    except ValueError as error:
+        raise UsageError(f"--initial-positions: expected 'x,y,z;x,y,z', got {text!r}") from error
+
+
+def _home(text: str | None) -> object:
+    from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
+
+    if text is None:
+        return PX4_SITL_HOME
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+        return GeodeticOrigin(lat, lon, alt)
+    except ValueError as error:
+        raise UsageError(f"--home: expected 'lat,lon,alt' in range, got {text!r}") from error
+
+
+def _signing_key(text: str | None) -> bytes | None:
+    if text is None:
+        return None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError as error:
+        raise UsageError("--signing-key: expected 64 hexadecimal digits") from error
+    if len(key) != 32:
+        raise UsageError(f"--signing-key: expected 64 hexadecimal digits (32 bytes), got {len(key)} bytes")
+    return key
+
+
+def _params(items: list[str]) -> dict[str, float]:
+    params: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            params[name.strip()] = float(value)
+        except ValueError as error:
+            raise UsageError(f"--param: expected NAME=VALUE, got {item!r}") from error
+    return params
+
+
+def options_from_args(args: argparse.Namespace) -> SwarmOptions:
+    """The :class:`SwarmOptions` the command line asks for (validated; UsageError if bad)."""
+    options = SwarmOptions(
+        count=args.count, host=args.host, target_base_port=args.target_base_port,
+        single_target_port=args.single_target_port, bind_base_port=args.bind_base_port, gcs_port=args.gcs_port,
+        system_id_base=args.sysid_base, initial_positions_enu=_positions(args.initial_positions),
+        home=_home(args.home),  # type: ignore[arg-type]
+        speed=args.speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
+        physics_rate_hz=args.physics_rate, disturbances=not args.no_disturbances,
+        signing_key=_signing_key(args.signing_key), params=_params(args.param),
+    )
+    options.validated()
+    return options
+
+
+async def _serve(options: SwarmOptions) -> None:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(signum, stop.set)
+    async with Swarm(options) as swarm:
+        ports = swarm.bound_ports
+        targets = options.target_base_port if options.single_target_port else (
+            f"{options.target_base_port}-{options.target_base_port + options.count - 1}")
+        print(
+            f"ready: {options.count} vehicles, sysid {options.system_id_base}-"
+            f"{options.system_id_base + options.count - 1}, bound {options.host}:{ports[0]}-{ports[-1]}, "
+            f"sending to {options.host}:{targets}"
+            + (f", GCS {options.gcs_port}" if options.gcs_port is not None else "")
+            + (", lockstep" if options.lockstep else f", speed {options.speed:g}"),
+            flush=True,
+        )
+        await stop.wait()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the swarm until SIGINT/SIGTERM; 0 on a clean stop."""
+    asyncio.run(_serve(options_from_args(args)))
+    return 0

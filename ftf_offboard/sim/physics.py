@@ -1,0 +1,78 @@
+"""The simulated world: the paper's model (2), (3) for all vehicles at once, disturbances, ground.
+
+One :class:`FleetDynamics` holds every vehicle of the process in one
+:class:`~ftf_offboard.model.QuadState` and advances them together with
+:func:`~ftf_offboard.model.semi_implicit_euler_step` (one numpy step for all n vehicles).
+World frame ENU, z up. Each vehicle stands on its own flat ground at the height it started
+from (its initial z), never sinks below it, and sits level and still while in contact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ftf_offboard.model import (
+    PAPER_DISTURBANCE_BOUND_NM,
+    QuadrotorParams,
+    QuadState,
+    paper_disturbance,
+    semi_implicit_euler_step,
+)
+
+
+def thrust_force(thrust_normalized: np.ndarray, mass: float, g: float, hover_thrust: np.ndarray) -> np.ndarray:
+    """Collective thrust force in N of normalized thrust 0..1: T = thrust·m·g / hover_thrust.
+
+    The command is clipped to [0, 1] first, so full throttle gives m·g/hover_thrust.
+    """
+    return np.clip(thrust_normalized, 0.0, 1.0) * (mass * g) / hover_thrust
+
+
+class FleetDynamics:
+    """Rigid-body state of n vehicles and the world they fly in.
+
+    Attributes:
+        state: positions, velocities (world ENU), Euler angles and Euler rates of every vehicle.
+        ground_z_m: ``(n,)`` height of each vehicle's ground, m (its initial z).
+        in_contact: ``(n,)`` True where the vehicle touched its ground in the last step.
+        disturbance_scale: ``(n, 3)`` factor on the paper's disturbance torques per axis
+            (amplitude / the paper's amplitude; 0 switches a disturbance off).
+    """
+
+    def __init__(self, initial_positions_enu: ArrayLike, params: QuadrotorParams) -> None:
+        positions = np.array(initial_positions_enu, dtype=float).reshape(-1, 3)
+        self.params = params
+        self.state = QuadState.at_rest(positions, yaw=np.pi / 2)
+        self.ground_z_m = positions[:, 2].copy()
+        self.in_contact = np.ones(len(positions), dtype=bool)
+        self.disturbance_scale = np.ones((len(positions), 3))
+
+    @property
+    def n(self) -> int:
+        """Number of vehicles."""
+        return self.state.n
+
+    def set_disturbance_amplitudes(self, vehicle: int, amplitudes_nm: ArrayLike) -> None:
+        """Set vehicle ``vehicle``'s roll, pitch, yaw disturbance amplitudes in N·m."""
+        self.disturbance_scale[vehicle] = np.asarray(amplitudes_nm, dtype=float) / PAPER_DISTURBANCE_BOUND_NM
+
+    def disturbance(self, t_s: float) -> np.ndarray:
+        """Disturbance torques ``(n, 3)`` N·m at simulated time ``t_s``: the paper's, scaled."""
+        return paper_disturbance(t_s) * self.disturbance_scale
+
+    def step(self, thrust_n: np.ndarray, tau: np.ndarray, t_s: float, dt_s: float) -> None:
+        """Advance every vehicle by ``dt_s`` under thrust (N, ``(n,)``) and torque commands τ ``(n, 3)``.
+
+        After the step, a vehicle at or below its ground and not climbing is put back on it:
+        level, still, heading kept. That is the ground contact (and the ground's reaction).
+        """
+        state = semi_implicit_euler_step(self.state, thrust_n, tau, self.disturbance(t_s), self.params, dt_s)
+        below = state.positions[:, 2] <= self.ground_z_m
+        if below.any():
+            state.positions[below, 2] = self.ground_z_m[below]
+            state.velocities[below] = 0.0
+            state.euler[below, :2] = 0.0
+            state.rates[below] = 0.0
+        self.in_contact = below
+        self.state = state

@@ -1,0 +1,321 @@
+"""N simulated PX4-like quadrotors in one asyncio process, each its own MAVLink 2 endpoint.
+
+:class:`Swarm` opens one UDP socket per vehicle (bound to ``bind_base_port + i``, sending to
+``host:target_base_port + i`` as PX4's API link does) and, with ``gcs_port``, a second socket
+per vehicle sending to the ground-station port at PX4's "normal" rates. One task runs the
+simulated clock:
+
+- real time × ``speed`` by default: physics catches up with the clock in whole steps, then the
+  telemetry due is sent, then the task sleeps until the next message falls due;
+- ``lockstep``: time advances in whole ``lockstep_period_s`` periods; after each period (physics
+  stepped inside it, the telemetry due in it sent at its end) the swarm waits until every
+  vehicle that is streaming offboard setpoints has received a new one; a vehicle silent for
+  ``lockstep_timeout_s`` of wall time is not waited for until its next setpoint; with nobody
+  streaming, periods follow real time × speed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from ftf_offboard.errors import UsageError
+from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
+from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
+from ftf_offboard.sim.clock import MICROSECONDS_PER_SECOND, LockstepGate, SimClock
+from ftf_offboard.sim.fleet import Fleet
+from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS, validate_overrides
+from ftf_offboard.sim.streams import GCS_RATES_HZ, ONBOARD_RATES_HZ, StreamSchedule
+from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
+from ftf_offboard.sim.vehicle import COMPONENT_ID, Link, Vehicle
+
+MAX_SYSTEM_ID = 254
+REALTIME_MAX_SLEEP_S = 0.005
+"""In real-time mode the loop wakes at least this often (s of wall time) so setpoints reach the
+physics within a few milliseconds."""
+
+
+@dataclass
+class SwarmOptions:
+    """How many vehicles, where they listen and send, and how their time runs.
+
+    Attributes:
+        count: number of vehicles (1–254).
+        host: address every vehicle binds to and sends to.
+        target_base_port: vehicle i sends to ``host:target_base_port + i`` (PX4: 14540 + i).
+        single_target_port: every vehicle sends to ``target_base_port`` (PX4 puts instances ≥ 10
+            on one port; sysids tell them apart).
+        bind_base_port: vehicle i binds ``bind_base_port + i`` (PX4: 14580 + i).
+        gcs_port: if set, each vehicle also streams to ``host:gcs_port`` from its own second
+            socket (ephemeral port), at PX4's ground-station rates (QGroundControl: 14550).
+        system_id_base: vehicle i has system id ``system_id_base + i``, component 1.
+        initial_positions_enu: ``(count, 3)`` start points in the shared world ENU frame, m;
+            default: a row along East, 2 m apart, on the ground (z = 0). Each vehicle's
+            LOCAL_POSITION_NED is relative to its own start point; its ground is at its start z.
+        home: geodetic point of the world origin (GLOBAL_POSITION_INT, HOME_POSITION).
+        speed: simulated seconds per wall second outside lockstep waits.
+        lockstep: advance only as the streamed setpoints allow (see module docstring).
+        lockstep_period_s: the lockstep period, s (a multiple of the physics step).
+        lockstep_timeout_s: wall time a streaming vehicle may stay silent before lockstep stops
+            waiting for it, s.
+        physics_rate_hz: physics and attitude-loop rate (≥ 500, dividing 1 000 000).
+        disturbances: apply the paper's disturbance torques (SIM_DIST_* amplitudes).
+        signing_key: 32-byte MAVLink 2 signing key; when set, unsigned or wrongly signed frames
+            are rejected and counted, and everything sent is signed.
+        params: parameter overrides applied to every vehicle, by name.
+    """
+
+    count: int = 1
+    host: str = "127.0.0.1"
+    target_base_port: int = 14540
+    single_target_port: bool = False
+    bind_base_port: int = 14580
+    gcs_port: int | None = None
+    system_id_base: int = 1
+    initial_positions_enu: Sequence[Sequence[float]] | np.ndarray | None = None
+    home: GeodeticOrigin = PX4_SITL_HOME
+    speed: float = 1.0
+    lockstep: bool = False
+    lockstep_period_s: float = 0.02
+    lockstep_timeout_s: float = 0.25
+    physics_rate_hz: int = 1000
+    disturbances: bool = True
+    signing_key: bytes | None = None
+    params: Mapping[str, float] = field(default_factory=dict)
+
+    def validated(self) -> tuple[np.ndarray, dict[str, float]]:
+        """Check every option; returns the initial positions ``(count, 3)`` and the parameter
+        overrides. Raises :class:`~ftf_offboard.errors.UsageError` naming the first bad option."""
+        if not 1 <= self.count <= MAX_SYSTEM_ID:
+            raise UsageError(f"count must be 1–{MAX_SYSTEM_ID}, got {self.count}")
+        if not (1 <= self.system_id_base and self.system_id_base + self.count - 1 <= MAX_SYSTEM_ID):
+            raise UsageError(f"system ids {self.system_id_base}..{self.system_id_base + self.count - 1} leave 1–254")
+        ports = {"target base port": self.target_base_port, "bind base port": self.bind_base_port}
+        for name, base in ports.items():
+            if not (1 <= base and base + self.count - 1 <= 65535):
+                raise UsageError(f"{name} {base} + {self.count} vehicles leaves 1–65535")
+        if self.gcs_port is not None and not 1 <= self.gcs_port <= 65535:
+            raise UsageError(f"GCS port must be 1–65535, got {self.gcs_port}")
+        if not (math.isfinite(self.speed) and self.speed > 0):
+            raise UsageError(f"speed must be a positive number, got {self.speed}")
+        if self.physics_rate_hz < 500 or MICROSECONDS_PER_SECOND % self.physics_rate_hz:
+            raise UsageError(f"physics rate must be ≥ 500 Hz and divide 1000000, got {self.physics_rate_hz}")
+        step_us = MICROSECONDS_PER_SECOND // self.physics_rate_hz
+        period_us = round(self.lockstep_period_s * MICROSECONDS_PER_SECOND)
+        if period_us <= 0 or period_us % step_us or abs(period_us - self.lockstep_period_s * 1e6) > 0.5:
+            raise UsageError(f"lockstep period {self.lockstep_period_s} s must be a positive multiple of the "
+                             f"{step_us} µs physics step")
+        if not self.lockstep_timeout_s > 0:
+            raise UsageError(f"lockstep timeout must be > 0 s, got {self.lockstep_timeout_s}")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise UsageError(f"signing key must be 32 bytes, got {len(self.signing_key)}")
+        if self.initial_positions_enu is None:
+            positions = np.zeros((self.count, 3))
+            positions[:, 0] = 2.0 * np.arange(self.count)
+        else:
+            positions = np.array(self.initial_positions_enu, dtype=float)
+            if positions.shape != (self.count, 3) or not np.isfinite(positions).all():
+                raise UsageError(f"initial positions must be {self.count} finite x,y,z triples, got shape "
+                                 f"{positions.shape}")
+        overrides = dict(self.params)
+        if not self.disturbances:
+            for name in DISTURBANCE_AMPLITUDE_PARAMS:
+                overrides.setdefault(name, 0.0)
+        return positions, validate_overrides(overrides)
+
+
+class Swarm:
+    """The simulated vehicles of one process; ``async with Swarm(options) as swarm: ...``."""
+
+    def __init__(self, options: SwarmOptions) -> None:
+        self.options = options
+        positions, overrides = options.validated()
+        self.clock = SimClock(options.physics_rate_hz, options.speed)
+        system_ids = [options.system_id_base + i for i in range(options.count)]
+        self.fleet = Fleet(positions, system_ids, overrides, self.clock)
+        self.gate = LockstepGate(options.count, options.lockstep_timeout_s)
+        self._setpoint_event = asyncio.Event()
+        self._snapshot_cache: tuple[int, FleetSnapshot] | None = None
+        self.vehicles = [
+            Vehicle(i, self.fleet, options.home, self._snapshot, self._on_setpoint) for i in range(options.count)
+        ]
+        self._period_us = round(options.lockstep_period_s * MICROSECONDS_PER_SECOND)
+        self._task: asyncio.Task[None] | None = None
+        self._endpoints: list[MavlinkEndpoint] = []
+
+    async def __aenter__(self) -> Swarm:
+        await self.start()
+        return self
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.stop()
+
+    async def start(self) -> None:
+        """Bind every socket, then start the clock. Raises UsageError naming a port in use."""
+        options = self.options
+        try:
+            for i, vehicle in enumerate(self.vehicles):
+                target_port = options.target_base_port + (0 if options.single_target_port else i)
+                await self._open_link(vehicle, (options.host, options.bind_base_port + i),
+                                      (options.host, target_port), ONBOARD_RATES_HZ)
+                if options.gcs_port is not None:
+                    await self._open_link(vehicle, (options.host, 0), (options.host, options.gcs_port), GCS_RATES_HZ)
+        except BaseException:
+            await self._close_endpoints()
+            raise
+        self.clock.reanchor()
+        self._task = asyncio.get_running_loop().create_task(self._run(), name="ftf-offboard-sim-clock")
+
+    async def _open_link(self, vehicle: Vehicle, local: Address, remote: Address, rates: Mapping[int, float]) -> None:
+        holder: list[Link] = []
+
+        def deliver(message: Any, addr: Address) -> None:
+            vehicle.handle(holder[0], message, addr)
+
+        endpoint = await MavlinkEndpoint.open(
+            source_system=vehicle.system_id, source_component=COMPONENT_ID, on_message=deliver, local=local,
+            remote=remote, signing_key=self.options.signing_key,
+        )
+        self._endpoints.append(endpoint)
+        link = Link(endpoint, StreamSchedule(rates, self.clock.now_us))
+        holder.append(link)
+        vehicle.links.append(link)
+
+    async def stop(self) -> None:
+        """Stop the clock and close every socket."""
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+            self._task = None
+        await self._close_endpoints()
+
+    async def _close_endpoints(self) -> None:
+        for endpoint in self._endpoints:
+            endpoint.close()
+        for endpoint in self._endpoints:
+            await endpoint.wait_closed()
+        self._endpoints = []
+
+    # -- ground truth and introspection ----------------------------------------------------------
+
+    def true_positions_enu(self) -> np.ndarray:
+        """``(n, 3)`` true positions in the shared world ENU frame, m (for tests)."""
+        return self.fleet.dynamics.state.positions.copy()
+
+    def true_euler_enu(self) -> np.ndarray:
+        """``(n, 3)`` true ENU/FLU Euler angles (roll, pitch, yaw), rad."""
+        return self.fleet.dynamics.state.euler.copy()
+
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated seconds since boot."""
+        return self.clock.now_s
+
+    @property
+    def bound_ports(self) -> list[int]:
+        """The API-link port each vehicle is bound to."""
+        return [v.links[0].endpoint.local_address[1] for v in self.vehicles]
+
+    def counters(self, vehicle: int) -> dict[str, int]:
+        """Transport counters of the vehicle's API link merged with its own drop counters."""
+        counts = self.vehicles[vehicle].links[0].endpoint.counters.as_dict()
+        counts.update(self.vehicles[vehicle].counters.as_dict())
+        return counts
+
+    # -- the clock -------------------------------------------------------------------------------
+
+    def _on_setpoint(self, vehicle: int) -> None:
+        self.gate.on_setpoint(vehicle)
+        self._setpoint_event.set()
+
+    def _snapshot(self) -> FleetSnapshot:
+        now_us = self.clock.now_us
+        if self._snapshot_cache is None or self._snapshot_cache[0] != now_us:
+            fleet, state = self.fleet, self.fleet.dynamics.state
+            snap = capture_snapshot(
+                now_us, state.positions, state.velocities, state.euler, state.rates, fleet.origins_enu,
+                self.options.home, fleet.attitude_loop.angles_desired, fleet.thrust_command,
+                fleet.setpoints.position, fleet.setpoints.kind,
+            )
+            self._snapshot_cache = (now_us, snap)
+        return self._snapshot_cache[1]
+
+    def _send_telemetry(self) -> None:
+        now_us = self.clock.now_us
+        for vehicle in self.vehicles:
+            vehicle.send_due(now_us)
+
+    def _next_due_us(self) -> int:
+        dues = [d for d in (v.next_due_us() for v in self.vehicles) if d is not None]
+        return min(dues) if dues else self.clock.now_us + MICROSECONDS_PER_SECOND
+
+    async def _run(self) -> None:
+        self._send_telemetry()
+        if self.options.lockstep:
+            await self._run_lockstep()
+        else:
+            await self._run_realtime()
+
+    async def _run_realtime(self) -> None:
+        clock = self.clock
+        while True:
+            target = clock.realtime_target_us(clock.step_us)
+            if target > clock.now_us:
+                self.fleet.advance_to(target)
+                self._send_telemetry()
+            wake_s = min(clock.wall_time_of(self._next_due_us()), clock.wall_s() + REALTIME_MAX_SLEEP_S)
+            await asyncio.sleep(max(0.0, wake_s - clock.wall_s()))
+
+    async def _run_lockstep(self) -> None:
+        clock, gate, period = self.clock, self.gate, self._period_us
+        streaming_before = False
+        while True:
+            streaming = np.flatnonzero(self.fleet.streaming()).tolist()
+            waited_for = gate.waited_for(streaming)
+            if waited_for:
+                missing = gate.missing(waited_for)
+                if missing:
+                    remaining_s = gate.deadline_wall_s() - clock.wall_s()
+                    if remaining_s <= 0:
+                        gate.drop(missing)
+                        continue
+                    self._setpoint_event.clear()
+                    try:
+                        await asyncio.wait_for(self._setpoint_event.wait(), remaining_s)
+                    except asyncio.TimeoutError:
+                        pass
+                    continue
+                self._advance_period()
+                streaming_before = True
+                await asyncio.sleep(0)
+                continue
+            if streaming_before:
+                clock.reanchor()
+                streaming_before = False
+            target = clock.realtime_target_us(period)
+            if target > clock.now_us:
+                self._advance_period()
+                continue
+            self._setpoint_event.clear()
+            wake_s = clock.wall_time_of(clock.now_us + period) - clock.wall_s()
+            try:
+                await asyncio.wait_for(self._setpoint_event.wait(), max(0.0, wake_s))
+            except asyncio.TimeoutError:
+                pass
+
+    def _advance_period(self) -> None:
+        """Step one lockstep period and send what fell due in it, stamped with its end."""
+        self.fleet.advance_to(self.clock.now_us + self._period_us)
+        self._send_telemetry()
+        self.gate.mark_advanced(self.clock.wall_s())

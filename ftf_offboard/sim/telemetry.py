@@ -1,0 +1,301 @@
+"""Telemetry messages of the simulated vehicles, built from one snapshot of the whole fleet.
+
+:class:`FleetSnapshot` converts the simulated state into MAVLink's frames once per send batch,
+vectorized (ENU → local NED about each vehicle's own origin, ENU/FLU → NED/FRD attitude, the
+shared geodetic home), then every message builder only reads plain Python numbers from it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from ftf_offboard.frames import (
+    GeodeticOrigin,
+    attitude_quaternion_ned,
+    enu_to_ned,
+    euler_enu_to_ned,
+    flu_to_frd,
+    geodetic_from_enu,
+)
+from ftf_offboard.mavlink.px4 import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR
+from ftf_offboard.sim.firmware import KIND_ATTITUDE, KIND_POSITION, KIND_RATES
+
+if TYPE_CHECKING:
+    from ftf_offboard.sim.vehicle import Vehicle
+
+SENSORS_PRESENT = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+)
+"""SYS_STATUS sensor bits: present, enabled and healthy. GYRO|ACCEL|MAG|GPS|PREARM_CHECK are the
+ones MAVSDK's health checks read (reference §7.3)."""
+
+BATTERY_CELL_MV = 4050
+BATTERY_CELLS = 4
+BATTERY_CURRENT_CA = 1000
+"""A 4S battery at 16.2 V drawing 10 A, always full: the simulated vehicle never runs out."""
+
+PX4_FLIGHT_SW_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+"""AUTOPILOT_VERSION.flight_sw_version of PX4 v1.16.0 (major<<24 | minor<<16 | patch<<8 | type)."""
+
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+)
+"""What AUTOPILOT_VERSION advertises (no FENCE/RALLY, so ground stations skip those downloads)."""
+
+_ATTITUDE_TARGET_RATES_IGNORED = 7
+_ATTITUDE_TARGET_ATTITUDE_IGNORED = 128
+_POSITION_TARGET_ALL_IGNORED = 0x0DFF
+
+
+@dataclass
+class FleetSnapshot:
+    """The fleet at one simulated instant, in MAVLink's units and frames, as Python lists.
+
+    Per vehicle: ``position_ned`` (local, m), ``velocity_ned`` (m/s), ``euler_ned`` (rad),
+    ``rates_frd`` (rad/s), ``quaternion`` (w, x, y, z), ``lat_e7``/``lon_e7``, ``alt_mm`` AMSL,
+    ``relative_alt_mm``, ``heading_cdeg``, ``target_quaternion``/``target_thrust`` (what the
+    attitude loop is asked to fly) and ``target_position_ned``.
+    """
+
+    time_boot_ms: int
+    time_usec: int
+    position_ned: list[list[float]]
+    velocity_ned: list[list[float]]
+    euler_ned: list[list[float]]
+    rates_frd: list[list[float]]
+    quaternion: list[list[float]]
+    lat_e7: list[int]
+    lon_e7: list[int]
+    alt_m: list[float]
+    relative_alt_m: list[float]
+    heading_cdeg: list[int]
+    target_quaternion: list[list[float]]
+    target_thrust: list[float]
+    target_position_ned: list[list[float]]
+    target_kind: list[int]
+
+
+def capture_snapshot(
+    now_us: int,
+    positions_enu: np.ndarray,
+    velocities_enu: np.ndarray,
+    euler_enu: np.ndarray,
+    rates_flu: np.ndarray,
+    origins_enu: np.ndarray,
+    home: GeodeticOrigin,
+    target_euler_enu: np.ndarray,
+    target_thrust: np.ndarray,
+    target_position_enu: np.ndarray,
+    target_kind: np.ndarray,
+) -> FleetSnapshot:
+    """Convert the fleet's state (world ENU/FLU arrays) into a :class:`FleetSnapshot`."""
+    euler_ned = euler_enu_to_ned(euler_enu)
+    lat, lon, alt = geodetic_from_enu(positions_enu, home)
+    heading_deg = np.mod(np.degrees(euler_ned[:, 2]), 360.0)
+    return FleetSnapshot(
+        time_boot_ms=now_us // 1000,
+        time_usec=now_us,
+        position_ned=enu_to_ned(positions_enu - origins_enu).tolist(),
+        velocity_ned=enu_to_ned(velocities_enu).tolist(),
+        euler_ned=euler_ned.tolist(),
+        rates_frd=flu_to_frd(rates_flu).tolist(),
+        quaternion=attitude_quaternion_ned(euler_enu).tolist(),
+        lat_e7=np.round(lat * 1e7).astype(np.int64).tolist(),
+        lon_e7=np.round(lon * 1e7).astype(np.int64).tolist(),
+        alt_m=alt.tolist(),
+        relative_alt_m=(positions_enu[:, 2] - origins_enu[:, 2]).tolist(),
+        heading_cdeg=(np.round(heading_deg * 100.0).astype(np.int64) % 36000).tolist(),
+        target_quaternion=attitude_quaternion_ned(target_euler_enu).tolist(),
+        target_thrust=np.clip(target_thrust, 0.0, 1.0).tolist(),
+        target_position_ned=enu_to_ned(target_position_enu - origins_enu).tolist(),
+        target_kind=target_kind.tolist(),
+    )
+
+
+Builder = Callable[["Vehicle", FleetSnapshot], Any]
+
+
+def heartbeat(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """HEARTBEAT: quadrotor, PX4, base_mode/custom_mode/system_status from the commander."""
+    commander = vehicle.commander
+    signal = vehicle.offboard_signal()
+    return mavlink.MAVLink_heartbeat_message(
+        MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, commander.base_mode(vehicle.offboard_attitude_fresh()),
+        commander.mode.custom_mode, commander.system_status(signal), 3,
+    )
+
+
+def sys_status(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """SYS_STATUS with every simulated sensor present, enabled and healthy, and a full battery."""
+    return mavlink.MAVLink_sys_status_message(
+        SENSORS_PRESENT, SENSORS_PRESENT, SENSORS_PRESENT, 200, BATTERY_CELL_MV * BATTERY_CELLS,
+        BATTERY_CURRENT_CA, 100, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+    )
+
+
+def attitude(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """ATTITUDE: NED/FRD Euler angles and body rates."""
+    i = vehicle.index
+    roll, pitch, yaw = snap.euler_ned[i]
+    p, q, r = snap.rates_frd[i]
+    return mavlink.MAVLink_attitude_message(snap.time_boot_ms, roll, pitch, yaw, p, q, r)
+
+
+def attitude_quaternion(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """ATTITUDE_QUATERNION: q (w, x, y, z) body FRD → NED."""
+    i = vehicle.index
+    w, x, y, z = snap.quaternion[i]
+    p, q, r = snap.rates_frd[i]
+    return mavlink.MAVLink_attitude_quaternion_message(snap.time_boot_ms, w, x, y, z, p, q, r, [0.0] * 4)
+
+
+def local_position_ned(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """LOCAL_POSITION_NED about the vehicle's own origin (its start point, like PX4's EKF origin)."""
+    i = vehicle.index
+    x, y, z = snap.position_ned[i]
+    vx, vy, vz = snap.velocity_ned[i]
+    return mavlink.MAVLink_local_position_ned_message(snap.time_boot_ms, x, y, z, vx, vy, vz)
+
+
+def global_position_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """GLOBAL_POSITION_INT from the shared geodetic home."""
+    i = vehicle.index
+    vx, vy, vz = snap.velocity_ned[i]
+    return mavlink.MAVLink_global_position_int_message(
+        snap.time_boot_ms, snap.lat_e7[i], snap.lon_e7[i], round(snap.alt_m[i] * 1000.0),
+        round(snap.relative_alt_m[i] * 1000.0), round(vx * 100.0), round(vy * 100.0), round(vz * 100.0),
+        snap.heading_cdeg[i],
+    )
+
+
+def gps_raw_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """GPS_RAW_INT: a 3D fix with ten satellites at the true position."""
+    i = vehicle.index
+    vx, vy, _ = snap.velocity_ned[i]
+    ground_speed_cms = round(math.hypot(vx, vy) * 100.0)
+    course_cdeg = round(math.degrees(math.atan2(vy, vx)) % 360.0 * 100.0) % 36000
+    return mavlink.MAVLink_gps_raw_int_message(
+        snap.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, snap.lat_e7[i], snap.lon_e7[i], round(snap.alt_m[i] * 1000.0),
+        80, 120, ground_speed_cms, course_cdeg, 10, round(snap.alt_m[i] * 1000.0), 500, 800, 100, 0, 0,
+    )
+
+
+def home_position(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """HOME_POSITION: the vehicle's start point (local origin), geodetic from the shared home."""
+    lat_e7, lon_e7, alt_mm = vehicle.home_geodetic
+    return mavlink.MAVLink_home_position_message(
+        lat_e7, lon_e7, alt_mm, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, snap.time_usec
+    )
+
+
+def extended_sys_state(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """EXTENDED_SYS_STATE: multicopter, landed state from the land detector and the mode."""
+    return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, vehicle.landed_state())
+
+
+def vfr_hud(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """VFR_HUD: speeds, heading (deg), throttle (%), altitude AMSL and climb rate."""
+    i = vehicle.index
+    vx, vy, vz = snap.velocity_ned[i]
+    speed = math.hypot(vx, vy)
+    throttle = round(100.0 * vehicle.applied_thrust()) if vehicle.commander.armed else 0
+    return mavlink.MAVLink_vfr_hud_message(speed, speed, snap.heading_cdeg[i] // 100, throttle, snap.alt_m[i], -vz)
+
+
+def battery_status(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """BATTERY_STATUS: the always-full 4S battery."""
+    cells = [BATTERY_CELL_MV] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
+    return mavlink.MAVLink_battery_status_message(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells, BATTERY_CURRENT_CA,
+        -1, -1, 100, 0, mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
+    )
+
+
+def attitude_target(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """ATTITUDE_TARGET: the attitude and thrust the attitude loop is flying to."""
+    i = vehicle.index
+    mask = _ATTITUDE_TARGET_ATTITUDE_IGNORED if snap.target_kind[i] == KIND_RATES else _ATTITUDE_TARGET_RATES_IGNORED
+    return mavlink.MAVLink_attitude_target_message(
+        snap.time_boot_ms, mask, snap.target_quaternion[i], 0.0, 0.0, 0.0, snap.target_thrust[i]
+    )
+
+
+def position_target_local_ned(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """POSITION_TARGET_LOCAL_NED: the position loop's target (all ignored when it is not used)."""
+    i = vehicle.index
+    nan = math.nan
+    if snap.target_kind[i] == KIND_POSITION:
+        x, y, z = snap.target_position_ned[i]
+        mask = 0x0DF8
+    else:
+        x = y = z = nan
+        mask = _POSITION_TARGET_ALL_IGNORED
+    return mavlink.MAVLink_position_target_local_ned_message(
+        snap.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, mask, x, y, z, nan, nan, nan, nan, nan, nan, nan, nan
+    )
+
+
+def altitude(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """ALTITUDE: AMSL, local (up) and relative to home, clearance above the vehicle's ground."""
+    i = vehicle.index
+    amsl = snap.alt_m[i]
+    local_up = -snap.position_ned[i][2]
+    return mavlink.MAVLink_altitude_message(
+        snap.time_usec, amsl, amsl, local_up, snap.relative_alt_m[i], math.nan, local_up
+    )
+
+
+def system_time(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """SYSTEM_TIME: wall-clock UNIX time and simulated boot time."""
+    return mavlink.MAVLink_system_time_message(int(time.time() * 1e6), snap.time_boot_ms)
+
+
+def autopilot_version(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+    """AUTOPILOT_VERSION: PX4 v1.16.0, capabilities as PX4's, uid = system id."""
+    return mavlink.MAVLink_autopilot_version_message(
+        CAPABILITIES, PX4_FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, vehicle.system_id, [0] * 18
+    )
+
+
+BUILDERS: dict[int, Builder] = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: attitude,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: attitude_target,
+    mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: altitude,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
+    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+}
+"""Every message the vehicle can produce (periodically or on REQUEST_MESSAGE), by id."""
