@@ -205,7 +205,7 @@ BAD_CONFIGS = [
      "vehicles)"),
     ("no vehicles", lambda text: text.split("[[vehicles]]")[0] + "[formation]" + text.split("[formation]")[1],
      "vehicles: missing field"),
-    ("takeoff point outside the geofence", _append("[safety]\ngeofence_min_m = [0.0, -100.0, -1.0]"),
+    ("takeoff point outside the geofence", _append("[safety]\ngeofence_min_m = [2.0, -100.0, -1.0]"),
      "vehicles[2].origin_enu_m: vehicle 'c' would take off to [1.0, -2.0, 2.0], outside safety's geofence"),
     ("bad broker URL", _append('[mqtt]\nbroker = "tcp://localhost"'),
      "mqtt.broker: broker URL 'tcp://localhost': expected mqtt://HOST[:PORT]"),
