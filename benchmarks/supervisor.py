@@ -1,0 +1,228 @@
+"""Cost of one supervisor control tick for 3, 10, 100 and 1000 vehicles, and capacity at 50 Hz.
+
+A tick is what the supervisor does per control period for n vehicles:
+
+- decode: each vehicle's LOCAL_POSITION_NED and ATTITUDE frames through the real receive path
+  (``MavlinkEndpoint.datagram_received`` → routing by system id → ``FleetState.handle``);
+- law: ``compute_setpoints`` ((10) on the Section 4 path graph extended to n, limits, (23),
+  frames) on the whole fleet at once;
+- encode + send: one SET_ATTITUDE_TARGET per vehicle packed by pymavlink and sent with
+  ``sendto`` to a real loopback socket.
+
+The kernel-to-asyncio receive cost is measured separately in the same process (datagrams
+blasted at a real endpoint, time until the event loop has delivered them all) and added per
+datagram for the capacity estimate: the largest n whose p99 tick, plus receiving its 2n
+datagrams, fits in half of the 20 ms period (the other half left for the event loop, logs and
+the operating system).
+
+Every figure is also printed as a ratio to a baseline measured in the same process (one
+pymavlink decode of one LOCAL_POSITION_NED frame), so runs on different or loaded machines can
+be compared. Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/supervisor.py``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from ftf_offboard.config import VehicleConfig  # noqa: E402
+from ftf_offboard.laws import ActuatorLimits, ConsensusGains, Graph  # noqa: E402
+from ftf_offboard.mavlink.connection import parse_connection_url  # noqa: E402
+from ftf_offboard.mavlink.transport import MavlinkEndpoint  # noqa: E402
+from ftf_offboard.mavlink.px4 import Px4Mode, px4_base_mode  # noqa: E402
+from ftf_offboard.supervisor.autopilot import Px4Autopilot  # noqa: E402
+from ftf_offboard.supervisor.clock import WallClock  # noqa: E402
+from ftf_offboard.supervisor.controller import Formation, Limits, compute_setpoints  # noqa: E402
+from ftf_offboard.supervisor.links import Links  # noqa: E402
+from ftf_offboard.supervisor.state import FleetState  # noqa: E402
+from ftf_offboard.trajectories import paper_leader  # noqa: E402
+
+SIZES = (3, 10, 100, 1000)
+TICKS = 200
+RATE_HZ = 50.0
+BUDGET_FRACTION = 0.5
+"""Share of the control period the tick and its receive cost may use."""
+
+
+VEHICLES_PER_PORT = 250
+"""System ids are one byte: vehicles share a connection by the 250, as PX4 instances beyond 10 do."""
+
+
+def _system_id(i: int) -> int:
+    return i % VEHICLES_PER_PORT + 1
+
+
+def _vehicle_configs(n: int) -> list[VehicleConfig]:
+    """n vehicles, :data:`VEHICLES_PER_PORT` per udpin connection, told apart by system id."""
+    specs = [parse_connection_url(f"udpin://127.0.0.1:{_free_port()}")
+             for _ in range((n + VEHICLES_PER_PORT - 1) // VEHICLES_PER_PORT)]
+    return [VehicleConfig(name=f"v{i}", url=str(specs[i // VEHICLES_PER_PORT]),
+                          connection=specs[i // VEHICLES_PER_PORT], system_id=_system_id(i), component_id=1,
+                          autopilot="px4", hover_thrust=0.5, min_thrust=0.12, max_thrust=1.0,
+                          actuator_limits=ActuatorLimits(), origin_enu_m=(0.0, 0.0, 0.0))
+            for i in range(n)]
+
+
+def _telemetry_frames(n: int, time_ms: int, rng: np.random.Generator) -> list[bytes]:
+    """Each vehicle's LOCAL_POSITION_NED and ATTITUDE at ``time_ms``, packed as that vehicle."""
+    frames: list[bytes] = []
+    for i in range(n):
+        codec = mavlink2.MAVLink(None, srcSystem=_system_id(i), srcComponent=1)
+        x, y, z, vx, vy, vz = rng.normal(size=6)
+        frames.append(bytes(codec.local_position_ned_encode(time_ms, x, y, z, vx, vy, vz).pack(codec)))
+        frames.append(bytes(codec.attitude_encode(time_ms, *rng.normal(scale=0.1, size=3), 0.0, 0.0, 0.0).pack(codec)))
+    return frames
+
+
+def _heartbeats(n: int) -> list[bytes]:
+    base = px4_base_mode(Px4Mode.OFFBOARD, True)
+    out = []
+    for i in range(n):
+        codec = mavlink2.MAVLink(None, srcSystem=_system_id(i), srcComponent=1)
+        out.append(bytes(codec.heartbeat_encode(2, 12, base, Px4Mode.OFFBOARD.custom_mode, 4).pack(codec)))
+    return out
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def baseline_decode_s(repeats: int = 20000) -> float:
+    """Median cost of one pymavlink parse of one LOCAL_POSITION_NED frame, seconds."""
+    codec = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = bytes(codec.local_position_ned_encode(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(codec))
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    samples = []
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(repeats // 5):
+            parser.parse_buffer(frame)
+        samples.append((time.perf_counter() - start) / (repeats // 5))
+    return float(np.median(samples))
+
+
+async def tick_costs(n: int) -> dict[str, np.ndarray]:
+    """Per-tick seconds of decode, law, encode+send over :data:`TICKS` ticks for ``n`` vehicles."""
+    rng = np.random.default_rng(n)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.setblocking(False)
+    vehicles = _vehicle_configs(n)
+    clock = WallClock()
+    state = FleetState([Px4Autopilot() for _ in range(n)], clock, None, [v.origin_enu_m for v in vehicles])
+    links = await Links.open(vehicles, state)
+    sink_address = sink.getsockname()
+    endpoint_of = [links.endpoints[i // VEHICLES_PER_PORT] for i in range(n)]
+    for i, frame in enumerate(_heartbeats(n)):
+        endpoint_of[i].datagram_received(frame, sink_address)
+    graph = Graph.ring(n) if n >= 3 else Graph.path(n)
+    offsets = np.column_stack([np.cos(np.arange(n) * 2 * np.pi / n), np.sin(np.arange(n) * 2 * np.pi / n), np.zeros(n)])
+    formation = Formation(graph, offsets, np.zeros(3), ConsensusGains())
+    limits = Limits(ActuatorLimits(), np.full(n, 0.5), np.full(n, 0.12), np.ones(n))
+    leader = paper_leader()
+    autopilot = Px4Autopilot()
+    yaw = np.zeros(n)
+    costs = {"decode": [], "law": [], "encode_send": []}
+    batches = [_telemetry_frames(n, 20 * (k + 1), rng) for k in range(8)]
+    for k in range(TICKS):
+        frames = batches[k % len(batches)]
+        t0 = time.perf_counter()
+        for j, frame in enumerate(frames):
+            endpoint_of[j // 2].datagram_received(frame, sink_address)
+        t1 = time.perf_counter()
+        setpoints = compute_setpoints(state.positions_enu(), state.velocities_enu(), formation,
+                                      leader.sample(k / RATE_HZ), yaw, limits)
+        t2 = time.perf_counter()
+        for i in range(n):
+            mask, thrust = autopilot.attitude_target_thrust(float(setpoints.thrust[i]))
+            links.send_attitude_target(i, k / RATE_HZ, mask, setpoints.quaternion_ned[i], thrust)
+        t3 = time.perf_counter()
+        costs["decode"].append(t1 - t0)
+        costs["law"].append(t2 - t1)
+        costs["encode_send"].append(t3 - t2)
+        try:
+            while True:
+                sink.recv(4096)
+        except BlockingIOError:
+            pass
+    links.close()
+    sink.close()
+    result = {name: np.array(values) for name, values in costs.items()}
+    result["tick"] = result["decode"] + result["law"] + result["encode_send"]
+    return result
+
+
+async def receive_cost_s(datagrams: int = 20000) -> float:
+    """Wall seconds per datagram for asyncio to receive and deliver a blast of telemetry."""
+    received = 0
+
+    def count(message: object, address: object) -> None:
+        nonlocal received
+        received += 1
+
+    endpoint = await MavlinkEndpoint.open(source_system=245, source_component=191, on_message=count,
+                                          local=("127.0.0.1", 0))
+    frames = _telemetry_frames(1, 20, np.random.default_rng(0))
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    address = endpoint.local_address
+    start = time.perf_counter()
+    sent = 0
+    while sent < datagrams:
+        for _ in range(50):
+            sender.sendto(frames[sent % 2], address)
+            sent += 1
+        deadline = time.perf_counter() + 1.0
+        while received < sent and time.perf_counter() < deadline:
+            await asyncio.sleep(0)
+    elapsed = time.perf_counter() - start
+    endpoint.close()
+    sender.close()
+    return elapsed / max(received, 1)
+
+
+def main() -> None:
+    baseline = baseline_decode_s()
+    receive = asyncio.run(receive_cost_s())
+    period = 1.0 / RATE_HZ
+    print(f"baseline: one pymavlink decode of LOCAL_POSITION_NED = {baseline * 1e6:.2f} µs (ratios below are in these units)")
+    print(f"asyncio receive + decode + deliver, per datagram (incl. the sender's sendto): {receive * 1e6:.1f} µs "
+          f"= {receive / baseline:.1f}× baseline")
+    print()
+    header = f"{'n':>5} | {'decode p50/p99 ms':>18} | {'law p50/p99 ms':>16} | {'encode+send p50/p99 ms':>22} | {'tick p50/p99 ms':>16} | {'tick p99 / n':>12} | {'p99 / baseline':>14}"
+    print(header)
+    print("-" * len(header))
+    per_vehicle_p99: dict[int, float] = {}
+    fixed_p99 = 0.0
+    for n in SIZES:
+        costs = asyncio.run(tick_costs(n))
+        p = {name: np.percentile(values, [50, 99]) * 1e3 for name, values in costs.items()}
+        tick_p99 = p["tick"][1] / 1e3
+        per_vehicle_p99[n] = tick_p99 / n
+        if n == SIZES[0]:
+            fixed_p99 = tick_p99
+        print(f"{n:>5} | {p['decode'][0]:8.3f}/{p['decode'][1]:<9.3f} | {p['law'][0]:7.3f}/{p['law'][1]:<8.3f} | "
+              f"{p['encode_send'][0]:10.3f}/{p['encode_send'][1]:<11.3f} | {p['tick'][0]:7.3f}/{p['tick'][1]:<8.3f} | "
+              f"{tick_p99 / n * 1e6:9.1f} µs | {tick_p99 / baseline:12.0f}×")
+    slope = (per_vehicle_p99[SIZES[-1]] * SIZES[-1] - fixed_p99) / (SIZES[-1] - SIZES[0])
+    per_vehicle = slope + 2 * receive
+    capacity = int((BUDGET_FRACTION * period - fixed_p99) / per_vehicle)
+    print()
+    print(f"capacity at {RATE_HZ:g} Hz: tick p99 grows {slope * 1e6:.1f} µs per vehicle plus 2 datagrams × "
+          f"{receive * 1e6:.1f} µs received = {per_vehicle * 1e6:.1f} µs per vehicle; "
+          f"{BUDGET_FRACTION:.0%} of {period * 1e3:g} ms holds about {capacity} vehicles in one process "
+          f"(system ids cap one connection at 254; more need more ports)")
+
+
+if __name__ == "__main__":
+    main()
