@@ -26,6 +26,7 @@ from ftf_offboard.laws import (
 )
 from ftf_offboard.metrics import convergence_time, formation_error_norms
 from ftf_offboard.model import PAPER_DISTURBANCE_RATE_BOUND_NMPS, QuadrotorParams
+from ftf_offboard.trajectories import Trajectory
 
 DEFAULT_THRESHOLD_M = 0.05
 """Formation error ‖e_i‖ below which a vehicle counts as converged, metres."""
@@ -149,8 +150,11 @@ def _graph_lines(config: FlightConfig) -> Iterator[str]:
         yield f"  {name}: neighbours {neighbours}"
 
 
-def _describe(leader: object) -> str:
+def _describe(leader: Trajectory) -> str:
     """A trajectory's kind and parameters, numbers in short form."""
+    if not dataclasses.is_dataclass(leader):
+        return repr(leader)
+
     def text(value: object) -> str:
         if isinstance(value, float):
             return f"{value:.6g}"
@@ -215,11 +219,14 @@ def _settling_lines(config: FlightConfig, threshold_m: float, horizon_s: float) 
     rate_bound = float(np.max(PAPER_DISTURBANCE_RATE_BOUND_NMPS / np.asarray(params.inertia)))
     bound = observer_settling_bound(gains, rate_bound)
     yield (
-        f"  disturbance observer (24), on the vehicle (built-in simulator's firmware, gains ρ1 {gains.rho1:g}, "
-        f"ρ2 {gains.rho2:g}, ρ3 {gains.rho3:g}, α {gains.alpha:g}; Table 1 disturbances, L2 = {rate_bound:.4g} rad/s³): "
-        f"T_f ≤ {bound:.3g} s (bound (25), as reconstructed in docs)"
+        f"  disturbance observer (24), on the vehicle (built-in simulator's firmware, gains "
+        f"ρ1 {gains.rho1:g}, ρ2 {gains.rho2:g}, ρ3 {gains.rho3:g}, α {gains.alpha:g}; Table 1 disturbances, "
+        f"L2 = {rate_bound:.4g} rad/s³): T_f ≤ {bound:.3g} s (bound (25), as reconstructed in docs)"
     )
-    yield "  attitude loop (27): fixed-time by Theorem 2, no closed-form bound in the paper; PX4 vehicles use their own controller."
+    yield (
+        "  attitude loop (27): fixed-time by Theorem 2, no closed-form bound in the paper; "
+        "PX4 vehicles use their own attitude controller."
+    )
 
 
 def report_lines(config: FlightConfig, threshold_m: float = DEFAULT_THRESHOLD_M,

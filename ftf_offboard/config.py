@@ -21,7 +21,7 @@ import numpy as np
 
 from ftf_offboard.bus.bridge import BrokerAddress, parse_broker_url
 from ftf_offboard.bus.topics import Topics
-from ftf_offboard.config_fields import NON_NEGATIVE, POSITIVE, UNIT_CLOSED, UNIT_OPEN, Range, Table
+from ftf_offboard.config_fields import NON_NEGATIVE, POSITIVE, UNIT_OPEN, Range, Table
 from ftf_offboard.errors import UsageError
 from ftf_offboard.formation import SHAPES, followers_without_leader_path, graph_from_edges, shape_offsets
 from ftf_offboard.frames import GeodeticOrigin
@@ -296,7 +296,8 @@ def _vehicles(tables: list[Table], limits: ActuatorLimits) -> tuple[VehicleConfi
     for table in tables:
         vehicle = _vehicle(table, limits)
         if vehicle.name in seen_names:
-            raise table.error("name", f"duplicate vehicle name {vehicle.name!r} (also vehicles[{seen_names[vehicle.name]}])")
+            first = seen_names[vehicle.name]
+            raise table.error("name", f"duplicate vehicle name {vehicle.name!r} (also vehicles[{first}])")
         seen_names[vehicle.name] = len(vehicles)
         link = (vehicle.connection, vehicle.system_id)
         if link in seen_links:
@@ -334,7 +335,11 @@ def _vehicle(table: Table, limits: ActuatorLimits) -> VehicleConfig:
     ceiling_mps2 = min(limits.max_accel_mps2, STANDARD_GRAVITY_MPS2 * max_thrust / hover)
     floor_mps2 = max(limits.min_vertical_accel_mps2, STANDARD_GRAVITY_MPS2 * min_thrust / hover)
     if ceiling_mps2 <= floor_mps2:
-        raise table.error("max_thrust", f"the thrust range leaves no room between a {floor_mps2:.3g} m/s² floor and a {ceiling_mps2:.3g} m/s² ceiling")
+        raise table.error(
+            "max_thrust",
+            f"the thrust range leaves no room between a {floor_mps2:.3g} m/s² floor "
+            f"and a {ceiling_mps2:.3g} m/s² ceiling",
+        )
     own_limits = ActuatorLimits(
         max_tilt_rad=min(math.radians(max_tilt_deg), limits.max_tilt_rad),
         max_accel_mps2=ceiling_mps2,
@@ -358,23 +363,21 @@ def _offsets(formation: Table, names: tuple[str, ...]) -> tuple[np.ndarray, str]
         offsets = np.array([table.vector3(name) for name in names])
         table.finish()
         return offsets, "offsets"
-    shape = formation.raw("shape", None)
-    if shape is None:
-        raise formation.error("shape", f"missing field: expected shape = one of {', '.join(SHAPES)}, or a [formation.offsets] table")
+    if "shape" not in formation:
+        expected = f"shape = one of {', '.join(SHAPES)}, or a [formation.offsets] table"
+        raise formation.error("shape", f"missing field: expected {expected}")
     shape = formation.string("shape", choices=SHAPES)
     spacing_m = formation.optional_number("spacing_m", POSITIVE)
     radius_m = formation.optional_number("radius_m", POSITIVE) if shape == "polygon" else None
     first_angle_deg = formation.number("first_angle_deg", 90.0) if shape == "polygon" else 90.0
     heading_deg = formation.number("heading_deg", 0.0) if shape in ("line", "grid") else 0.0
-    columns = formation.raw("columns", None) if shape == "grid" else None
-    if columns is not None:
-        columns = formation.integer("columns", within=Range(1, None))
+    columns = formation.optional_integer("columns", Range(1, None)) if shape == "grid" else None
     if spacing_m is None and radius_m is None:
         needed = "radius_m or spacing_m" if shape == "polygon" else "spacing_m"
         raise formation.error(needed.split()[0], f"missing field: a {shape} needs {needed}")
     offsets = shape_offsets(
-        shape, count, spacing_m=spacing_m, radius_m=radius_m, first_angle_rad=math.radians(first_angle_deg),
-        heading_rad=math.radians(heading_deg), columns=columns,
+        shape, count, spacing_m=spacing_m, radius_m=radius_m, columns=columns,
+        first_angle_rad=math.radians(first_angle_deg), heading_rad=math.radians(heading_deg),
     )
     return offsets, shape
 
@@ -511,7 +514,9 @@ def _safety(table: Table) -> SafetyConfig:
     fence_max = table.vector3("geofence_max_m", [100.0, 100.0, 50.0])
     for axis, (low, high) in enumerate(zip(fence_min, fence_max)):
         if low >= high:
-            raise table.error("geofence_max_m", f"expected each coordinate above geofence_min_m's, axis {'xyz'[axis]}: {high:g} <= {low:g}")
+            raise table.error(
+                "geofence_max_m", f"expected each coordinate above geofence_min_m's; {'xyz'[axis]}: {high:g} <= {low:g}"
+            )
     safety = SafetyConfig(
         geofence_min_m=fence_min,
         geofence_max_m=fence_max,
@@ -558,22 +563,29 @@ _UNBOUNDED_CHECK_HORIZON_S = 600.0
 
 
 def _check_flight_fits_safety(
-    root: Table, leader: Trajectory, offsets: np.ndarray, names: tuple[str, ...], takeoff_altitude_m: float,
-    duration_s: float | None, safety: SafetyConfig,
+    root: Table, leader: Trajectory, offsets: np.ndarray, names: tuple[str, ...],
+    takeoff_altitude_m: float, duration_s: float | None, safety: SafetyConfig,
 ) -> None:
-    """The planned formation p_d(t) + Δ_i − Δ̄ must stay in the geofence, above the minimum
-    altitude, and the leader's speed under the maximum speed; takeoff must be inside too."""
-    horizon = duration_s if duration_s is not None else _UNBOUNDED_CHECK_HORIZON_S
-    times = np.linspace(0.0, horizon, int(horizon * _SAFETY_SAMPLES_PER_S) + 2)
+    """The takeoff altitude and the planned formation p_d(t) + Δ_i − Δ̄ must be inside the
+    geofence and above the minimum altitude, and the leader slower than the maximum speed."""
     fence_min, fence_max = np.array(safety.geofence_min_m), np.array(safety.geofence_max_m)
+    if not (fence_min[2] < takeoff_altitude_m < fence_max[2] and takeoff_altitude_m >= safety.min_altitude_m):
+        raise root.error(
+            "mission.takeoff_altitude_m",
+            f"expected an altitude inside the geofence's z range ({fence_min[2]:g}, {fence_max[2]:g}) "
+            f"and at least safety.min_altitude_m = {safety.min_altitude_m:g}, got {takeoff_altitude_m:g}",
+        )
+    horizon = duration_s if duration_s is not None else _UNBOUNDED_CHECK_HORIZON_S
     centred = offsets - offsets.mean(axis=0)
-    if not fence_min[2] < takeoff_altitude_m < fence_max[2] or takeoff_altitude_m < safety.min_altitude_m:
-        raise root.error("mission.takeoff_altitude_m", "expected an altitude inside the geofence and above safety.min_altitude_m")
-    for t in times:
+    for t in np.linspace(0.0, horizon, int(horizon * _SAFETY_SAMPLES_PER_S) + 2):
         position, velocity, _ = leader.sample(float(t))
         speed = float(np.linalg.norm(velocity))
         if speed > safety.max_speed_mps:
-            raise root.error("leader", f"the leader moves at {speed:.3g} m/s at t = {t:.1f} s, above safety.max_speed_mps = {safety.max_speed_mps:g}")
+            raise root.error(
+                "leader",
+                f"the leader moves at {speed:.3g} m/s at t = {t:.1f} s, above safety.max_speed_mps = "
+                f"{safety.max_speed_mps:g}",
+            )
         targets = position + centred
         outside = np.any((targets < fence_min) | (targets > fence_max), axis=1)
         if outside.any():
@@ -584,7 +596,10 @@ def _check_flight_fits_safety(
                 f"({names[first]!r} at {np.round(targets[first], 2).tolist()})",
             )
         if np.any(targets[:, 2] < safety.min_altitude_m):
-            raise root.error("leader", f"the formation goes below safety.min_altitude_m = {safety.min_altitude_m:g} at t = {t:.1f} s")
+            raise root.error(
+                "leader",
+                f"the formation goes below safety.min_altitude_m = {safety.min_altitude_m:g} at t = {t:.1f} s",
+            )
 
 
 def _check_takeoff_points_fit_safety(
@@ -619,6 +634,7 @@ def check_connections_available(config: FlightConfig) -> None:
                     probe.bind(spec.address)
             except OSError as error:
                 reason = "port in use" if error.errno == errno.EADDRINUSE else (error.strerror or str(error))
-                raise UsageError(f"{where}: {reason}: vehicle {vehicle.name!r} cannot listen on {vehicle.url}") from None
+                message = f"{where}: {reason}: vehicle {vehicle.name!r} cannot listen on {vehicle.url}"
+                raise UsageError(message) from None
         elif spec.scheme == "serial" and not Path(spec.device).exists():
             raise UsageError(f"{where}: serial device {spec.device} does not exist (vehicle {vehicle.name!r})")

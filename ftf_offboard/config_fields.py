@@ -56,7 +56,6 @@ def _number_text(value: float | None) -> str:
 POSITIVE = Range(0.0, None, low_open=True)
 NON_NEGATIVE = Range(0.0, None)
 UNIT_OPEN = Range(0.0, 1.0, low_open=True, high_open=True)
-UNIT_CLOSED = Range(0.0, 1.0)
 
 
 def _type_name(value: Any) -> str:
@@ -137,6 +136,10 @@ class Table:
         if not within.contains(value):
             raise self.error(key, f"expected an integer {within.describe()}, got {value!r}")
         return value
+
+    def optional_integer(self, key: str, within: Range = Range()) -> int | None:
+        """An integer in ``within``, or None when the key is absent."""
+        return self.integer(key, within=within) if key in self._data else self.raw(key, None)
 
     def string(self, key: str, default: Any = _MISSING, choices: tuple[str, ...] | None = None) -> str:
         """A string; one of ``choices`` when they are given."""

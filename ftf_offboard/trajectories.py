@@ -32,7 +32,10 @@ _QUINTIC_PEAK_RATE = 15.0 / 8.0
 class Trajectory(Protocol):
     """What the consensus law needs from a leader: p_d, ṗ_d, p̈_d at a time, and an end."""
 
-    duration_s: float | None
+    @property
+    def duration_s(self) -> float | None:
+        """Seconds after which the trajectory holds its final point; None when unbounded."""
+        ...
 
     def sample(self, t: float) -> Sample:
         """Position, velocity and acceleration at time ``t`` seconds."""
