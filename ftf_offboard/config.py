@@ -49,7 +49,21 @@ DISCONNECT_POLICIES = ("repin", "land")
 """What happens to followers cut off from the leader when a vehicle leaves the formation:
 ``repin`` pins one of them to the leader (b = the lost pin's weight), ``land`` lands them."""
 
-LEADER_KINDS = ("hold", "line", "circle", "lemniscate", "waypoints")
+LEADER_KEYS: dict[str, tuple[str, ...]] = {
+    "hold": ("position", "duration_s"),
+    "line": ("start", "velocity_mps", "duration_s"),
+    "circle": ("center", "radius_m", "angular_rate_rad_s", "phase_deg", "duration_s"),
+    "lemniscate": ("center", "half_width_m", "angular_rate_rad_s", "phase_deg", "duration_s"),
+    "waypoints": ("points", "speed_mps"),
+}
+"""Each leader ``kind`` and the keys it takes besides ``kind``."""
+LEADER_KINDS = tuple(LEADER_KEYS)
+SHAPE_KEYS: dict[str, tuple[str, ...]] = {
+    "polygon": ("radius_m", "spacing_m", "first_angle_deg"),
+    "line": ("spacing_m", "heading_deg"),
+    "grid": ("spacing_m", "heading_deg", "columns"),
+}
+"""Each formation ``shape`` and the keys it takes besides ``shape``."""
 TOPOLOGIES = ("path", "ring", "complete")
 TOP_LEVEL_TABLES = (
     "mission", "origin", "vehicles", "formation", "leader", "control", "safety", "failsafe", "mqtt",
@@ -238,7 +252,7 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     formation = root.table("formation", required=True)
     offsets, shape = _offsets(formation, names)
     graph = _graph(formation.table("graph", required=True), names)
-    formation.finish()
+    formation.finish(_used_by_other_variants(SHAPE_KEYS, shape, "shape"))
     leader = _leader(root.table("leader", required=True))
     gains = _gains(control.table("gains"))
     scheme = control.string("scheme", "fixed_time", SCHEMES)
@@ -463,8 +477,19 @@ def _leader(table: Table) -> Trajectory:
         )
     else:
         trajectory = _waypoints(table)
-    table.finish()
+    table.finish(_used_by_other_variants(LEADER_KEYS, kind, "kind"))
     return trajectory
+
+
+def _used_by_other_variants(variants: dict[str, tuple[str, ...]], chosen: str, selector: str) -> dict[str, str]:
+    """Keys of the variants other than ``chosen`` (which may be none of them), each mapped to
+    the variants that take it."""
+    users: dict[str, list[str]] = {}
+    for variant, keys in variants.items():
+        for key in keys:
+            if key not in variants.get(chosen, ()):
+                users.setdefault(key, []).append(f"{selector} = {variant!r}")
+    return {key: " or ".join(names) for key, names in users.items()}
 
 
 def _angular_rate(table: Table) -> float:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -193,8 +193,15 @@ class Table:
         hint = f"did you mean '{close[0]}'?" if close else f"expected one of: {', '.join(sorted(known))}"
         return self.error(key, f"unknown key ({hint})")
 
-    def finish(self) -> None:
-        """Raise on the first key that was never read: unknown keys are errors, not ignored."""
+    def finish(self, used_elsewhere: Mapping[str, str] | None = None) -> None:
+        """Raise on the first key that was never read: unknown keys are errors, not ignored.
+
+        ``used_elsewhere`` maps keys that belong to another variant of this table (another
+        leader kind, another shape) to a description of it, for a clearer message.
+        """
         for key in self._data:
-            if key not in self._read:
-                raise self._unknown(key, sorted(self._read))
+            if key in self._read:
+                continue
+            if used_elsewhere and key in used_elsewhere:
+                raise self.error(key, f"not used here (only with {used_elsewhere[key]})")
+            raise self._unknown(key, sorted(self._read))
