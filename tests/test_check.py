@@ -68,3 +68,27 @@ def test_check_prints_to_stdout_and_exits_0() -> None:
     result = _check("--offline", "--horizon", "15", str(SECTION4))
     assert result.returncode == 0 and result.stderr == ""
     assert "formation: polygon" in result.stdout
+
+
+def test_report_of_pinned_components_says_not_connected(tmp_path: Path) -> None:
+    text = SECTION4.read_text().replace(
+        'edges = [["uav1", "uav2"], ["uav2", "uav3"]]', 'edges = [["uav1", "uav2"]]'
+    ).replace("pins = { uav1 = 1.0 }", "pins = { uav1 = 1.0, uav3 = 0.5 }")
+    path = tmp_path / "split.toml"
+    path.write_text(text)
+    report = "\n".join(report_lines(load_config(path, probe_ports=False), horizon_s=10.0))
+    assert "connected: no (2 components, each with a pinned follower)" in report
+    assert "sees the leader (b_i > 0): uav1 (b=1), uav3 (b=0.5)" in report
+    assert "uav3: neighbours none" in report
+
+
+def test_check_accepts_origins_and_starts_from_the_takeoff_points(tmp_path: Path) -> None:
+    text = SECTION4.read_text()
+    for k, origin in enumerate(("[-5.0, 2.0, 0.0]", "[2.0, -4.0, 0.0]", "[1.0, 3.0, 0.0]")):
+        text = text.replace(f"system_id = {k + 1}\n", f"system_id = {k + 1}\norigin_enu_m = {origin}\n")
+    path = tmp_path / "origins.toml"
+    path.write_text(text)
+    config = load_config(path, probe_ports=False)
+    start, how = initial_positions(config)
+    assert how == "at rest at each vehicle's takeoff point"
+    assert start.tolist() == [[-5.0, 2.0, 1.0], [2.0, -4.0, 1.0], [1.0, 3.0, 1.0]]

@@ -275,3 +275,24 @@ def test_port_in_use_through_the_cli(tmp_path: Path, ports: dict[str, int]) -> N
         result = _cli("check", str(path))
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert result.stderr.strip().endswith(f"port in use: vehicle 'a' cannot listen on udpin://127.0.0.1:{ports['port']}")
+
+
+def test_serial_device_must_exist_unless_offline(tmp_path: Path, ports: dict[str, int]) -> None:
+    text = base_text(ports).replace(f"udpout://127.0.0.1:{ports['port2']}", "serial:///dev/ftf-no-such-tty:921600")
+    path = write(tmp_path, text)
+    with pytest.raises(UsageError) as raised:
+        load_config(path)
+    assert str(raised.value) == f"{path}: vehicles[2].url: serial device /dev/ftf-no-such-tty does not exist (vehicle 'c')"
+    spec = load_config(path, probe_ports=False).vehicles[2].connection
+    assert (spec.scheme, spec.device, spec.baud) == ("serial", "/dev/ftf-no-such-tty", 921600)
+
+
+def test_vehicles_may_share_a_url_when_system_ids_differ(tmp_path: Path, ports: dict[str, int]) -> None:
+    config = load_config(write(tmp_path, base_text(ports)))
+    a, b = config.vehicles[:2]
+    assert a.url == b.url and a.system_id != b.system_id
+
+
+def test_same_system_id_on_different_connections_is_fine(tmp_path: Path, ports: dict[str, int]) -> None:
+    text = base_text(ports).replace("system_id = 3", "system_id = 1")
+    assert [v.system_id for v in load_config(write(tmp_path, text)).vehicles] == [1, 2, 1]

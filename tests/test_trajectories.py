@@ -128,3 +128,20 @@ def test_gerono_lemniscate_crosses_its_center() -> None:
 def test_bad_parameters_raise_value_error(build) -> None:
     with pytest.raises(ValueError):
         build()
+
+
+def test_circle_speed_and_centripetal_acceleration_are_constant() -> None:
+    circle = CircleTrajectory((0, 0, 2), 4.0, 0.5)
+    for t in np.linspace(0.0, 30.0, 17):
+        position, velocity, acceleration = circle.sample(float(t))
+        assert np.linalg.norm(position - [0, 0, 2]) == pytest.approx(4.0)
+        assert np.linalg.norm(velocity) == pytest.approx(2.0)
+        assert np.linalg.norm(acceleration) == pytest.approx(1.0)
+        assert float(np.dot(position - [0, 0, 2], velocity)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_samples_are_fresh_arrays() -> None:
+    hold = HoldTrajectory((1, 2, 3))
+    first = hold.sample(0.0)[0]
+    first[0] = 99.0
+    assert hold.sample(0.0)[0][0] == 1.0
