@@ -175,6 +175,7 @@ class AttitudeLoopGains:
     observer: ObserverGains = ObserverGains()
     differentiator_tc_s: float = 0.01
     tau_max: float = 2.0
+    rate_max_radps: tuple[float, float, float] = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
 
 
 class AttitudeLoop:
@@ -248,7 +249,11 @@ class AttitudeLoop:
         select = slice(None) if rows is None else rows
         tc = gains.differentiator_tc_s
         filter_rate, rate_desired = differentiator_step(self.filter_rate[select], self.angles_desired[select], dt_s, tc)
+        rate_max = np.asarray(gains.rate_max_radps)
+        rate_desired = np.clip(rate_desired, -rate_max, rate_max)
         filter_accel, accel_desired = differentiator_step(self.filter_accel[select], rate_desired, dt_s, tc)
+        authority = self._effectiveness * gains.tau_max
+        accel_desired = np.clip(accel_desired, -authority, authority)
         self.filter_rate[select] = filter_rate
         self.filter_accel[select] = filter_accel
         inertia = np.atleast_2d(np.asarray(self.params.inertia, dtype=float))

@@ -57,6 +57,7 @@ class Navigator:
         self._revision = -1
         self._anchor = self.home_enu.copy()
         self._phase = 0
+        self._next_anchor: tuple[float, float, float] | None = None
         self.offboard: OffboardSetpoint | None = None
         self.offboard_dirty = False
 
@@ -73,7 +74,8 @@ class Navigator:
         entered = commander.mode_revision != self._revision
         if entered:
             self._revision = commander.mode_revision
-            self._anchor = np.array(position, dtype=float)
+            self._anchor = np.array(position if self._next_anchor is None else self._next_anchor, dtype=float)
+            self._next_anchor = None
             self._phase = 0
         if not commander.armed:
             setpoints.set_idle(row)
@@ -87,6 +89,7 @@ class Navigator:
         if mode is Px4Mode.AUTO_TAKEOFF:
             target_z = self.home_enu[2] + params["MIS_TAKEOFF_ALT"]
             if position[2] >= target_z - TAKEOFF_REACHED_M:
+                self._next_anchor = (self._anchor[0], self._anchor[1], target_z)
                 commander.takeoff_complete()
                 return
             setpoints.set_position(

@@ -306,6 +306,7 @@ class Swarm:
             target = clock.realtime_target_us(period)
             if target > clock.now_us:
                 self._advance_period()
+                await asyncio.sleep(0)
                 continue
             self._setpoint_event.clear()
             wake_s = clock.wall_time_of(clock.now_us + period) - clock.wall_s()

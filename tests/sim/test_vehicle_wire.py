@@ -1,0 +1,186 @@
+"""The simulated vehicle seen by a pymavlink ground station over real UDP (lockstep where timed)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from ftf_offboard.mavlink.px4 import Px4Mode
+from tests.sim.conftest import Client, fly_for, running_swarm, start_offboard
+
+pytestmark = pytest.mark.timeout(60)
+
+HOLD = Px4Mode.AUTO_LOITER.custom_mode
+OFFBOARD = Px4Mode.OFFBOARD.custom_mode
+
+
+def test_heartbeat_identity_and_requests() -> None:
+    with running_swarm(system_id_base=7) as (_, port):
+        client = Client(port, target_system=7)
+        heartbeat = client.heartbeat()
+        assert heartbeat.get_srcSystem() == 7 and heartbeat.get_srcComponent() == 1
+        assert (heartbeat.type, heartbeat.autopilot) == (2, 12)
+        assert (heartbeat.base_mode, heartbeat.custom_mode, heartbeat.system_status) == (29, HOLD, 3)
+        assert client.command_acks(mavlink.MAV_CMD_REQUEST_MESSAGE, 148) == [0]
+        version = client.wait("AUTOPILOT_VERSION")
+        assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        assert version.flight_sw_version >> 16 == (1 << 8 | 16)
+        assert client.command_acks(mavlink.MAV_CMD_REQUEST_MESSAGE, 60000) == [mavlink.MAV_RESULT_DENIED]
+        assert client.command_acks(31999) == [mavlink.MAV_RESULT_UNSUPPORTED]
+        assert client.command_acks(mavlink.MAV_CMD_REQUEST_MESSAGE, 242) == [0]
+        home = client.wait("HOME_POSITION")
+        assert abs(home.latitude - 473977420) <= 1 and abs(home.longitude - 85455940) <= 1
+        client.close()
+
+
+def test_offboard_needs_setpoints_when_armed() -> None:
+    with running_swarm(lockstep=True) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        # Disarmed, PX4 accepts OFFBOARD without setpoints but then refuses to arm (§15).
+        assert client.command_acks(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0, count=2) == [0, 0]
+        assert client.mode() == (1, OFFBOARD, mavlink.MAV_STATE_UNINIT)
+        assert client.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [1]
+        # Back to Hold, armed on the ground; OFFBOARD without a stream: ACCEPTED then REJECTED.
+        assert client.command_acks(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3, count=2) == [0, 0]
+        assert client.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
+        assert client.command_acks(mavlink.MAV_CMD_DO_SET_MODE, 129, 6, 0, count=2) == [0, 1]
+        text = client.wait("STATUSTEXT")
+        assert "Offboard" in text.text
+        assert client.mode()[1] == HOLD
+        client.set_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000)
+        fly_for(client, 0.3, lambda: client.send_attitude(thrust=0.3))
+        assert client.command_acks(mavlink.MAV_CMD_DO_SET_MODE, 129, 6, 0, count=2) == [0, 0]
+        fly_for(client, 0.1, lambda: client.send_attitude(thrust=0.3))
+        assert client.mode() == (145, OFFBOARD, mavlink.MAV_STATE_ACTIVE)
+        client.close()
+
+
+def test_climb_then_nose_down_pitch_moves_north() -> None:
+    with running_swarm(lockstep=True) as (thread, port):
+        client = Client(port)
+        client.heartbeat()
+        start_offboard(client, thrust=0.5)
+        climbed = fly_for(client, 2.0, lambda: client.send_attitude(thrust=0.6))
+        assert climbed.z < -2.0 and climbed.vz < -1.0
+        pitch = math.radians(-10.0)
+        moved = fly_for(client, 3.0, lambda: client.send_attitude(pitch=pitch, thrust=0.5))
+        truth = thread.call(thread.swarm.true_positions_enu)[0]
+        assert truth[1] == pytest.approx(moved.x, abs=0.05) and truth[2] == pytest.approx(-moved.z, abs=0.05)
+        assert moved.vx > 0.3, "nose down (negative FRD pitch) must accelerate north"
+        assert abs(moved.vy) < 0.5 * moved.vx
+        attitude = client.wait("ATTITUDE")
+        assert attitude.pitch == pytest.approx(pitch, abs=0.03)
+        assert abs(attitude.roll) < 0.03
+        target = client.wait("ATTITUDE_TARGET")
+        assert target.thrust == pytest.approx(0.5)
+        assert target.q[2] == pytest.approx(math.sin(pitch / 2), abs=1e-4)
+        client.close()
+
+
+def test_offboard_loss_failsafe_then_descends_lands_and_disarms() -> None:
+    timeout_s = 0.5
+    params = {"COM_OF_LOSS_T": timeout_s, "MPC_LAND_SPEED": 1.5, "COM_DISARM_LAND": 0.5}
+    with running_swarm(lockstep=True, speed=3.0, params=params) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        start_offboard(client)
+        last = fly_for(client, 1.5, lambda: client.send_attitude(thrust=0.58))
+        assert last.z < -0.5
+        last_setpoint_ms = last.time_boot_ms
+        text = client.wait("STATUSTEXT", 10.0, lambda m: "Failsafe" in m.text)
+        assert text.severity == mavlink.MAV_SEVERITY_CRITICAL
+        after = client.wait("LOCAL_POSITION_NED")
+        fired_after_s = (after.time_boot_ms - last_setpoint_ms) / 1000.0
+        assert timeout_s <= fired_after_s <= timeout_s + 0.02 + 0.05
+        assert client.mode() == (209, Px4Mode.POSCTL.custom_mode, mavlink.MAV_STATE_CRITICAL)
+        client.wait("STATUSTEXT", 20.0, lambda m: m.text == "Landing detected")
+        client.wait("STATUSTEXT", 10.0, lambda m: m.text == "Disarmed by landing")
+        heartbeat = client.heartbeat()
+        assert not heartbeat.base_mode & 128 and heartbeat.custom_mode == OFFBOARD
+        client.close()
+
+
+def test_land_command_then_auto_disarm() -> None:
+    params = {"COM_DISARM_LAND": 1.0}
+    with running_swarm(lockstep=True, speed=3.0, params=params) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        start_offboard(client)
+        fly_for(client, 1.2, lambda: client.send_attitude(thrust=0.6))
+        assert client.command_acks(mavlink.MAV_CMD_NAV_LAND) == [0]
+        assert client.mode()[1] == Px4Mode.AUTO_LAND.custom_mode
+        client.wait("EXTENDED_SYS_STATE", 5.0, lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_LANDING)
+        client.wait("EXTENDED_SYS_STATE", 30.0, lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
+        client.wait("STATUSTEXT", 10.0, lambda m: m.text == "Disarmed by landing")
+        assert not client.heartbeat().base_mode & 128
+        client.close()
+
+
+def test_takeoff_command_climbs_to_takeoff_altitude_and_holds() -> None:
+    with running_swarm(lockstep=True, speed=3.0, params={"MIS_TAKEOFF_ALT": 1.5}) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        assert client.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
+        assert client.command_acks(mavlink.MAV_CMD_NAV_TAKEOFF) == [0]
+        client.wait("HEARTBEAT", 20.0, lambda m: m.custom_mode == HOLD and m.base_mode & 128)
+        hold = client.wait("LOCAL_POSITION_NED", 10.0, lambda m: abs(m.vz) < 0.05)
+        assert hold.z == pytest.approx(-1.5, abs=0.1)
+        client.close()
+
+
+def test_parameters_listed_read_set_and_they_change_the_flight() -> None:
+    with running_swarm(lockstep=True) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        client.mav.param_request_list_send(1, 1)
+        values = {}
+        while True:
+            value = client.wait("PARAM_VALUE", 3.0)
+            values[value.param_index] = value
+            if len(values) == value.param_count:
+                break
+        by_name = {v.param_id: v for v in values.values()}
+        assert by_name["MPC_THR_HOVER"].param_value == pytest.approx(0.5)
+        sys_id = by_name["MAV_SYS_ID"]
+        assert sys_id.param_type == mavlink.MAV_PARAM_TYPE_INT32
+        assert sys_id.param_value == pytest.approx(1.401298464324817e-45)
+        client.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+        assert client.wait("PARAM_VALUE", 3.0).param_value == pytest.approx(1.0)
+        client.mav.param_set_send(1, 1, b"MPC_THR_HOVER", 0.6, mavlink.MAV_PARAM_TYPE_REAL32)
+        echo = client.wait("PARAM_VALUE", 3.0, lambda m: m.param_id == "MPC_THR_HOVER")
+        assert echo.param_value == pytest.approx(0.6)
+        start_offboard(client, thrust=0.55)
+        grounded = fly_for(client, 1.0, lambda: client.send_attitude(thrust=0.55))
+        assert grounded.z == pytest.approx(0.0, abs=1e-6), "0.55 is below the new hover thrust 0.6"
+        client.mav.param_set_send(1, 1, b"MPC_THR_HOVER", 0.5, mavlink.MAV_PARAM_TYPE_REAL32)
+        climbing = fly_for(client, 1.0, lambda: client.send_attitude(thrust=0.55))
+        assert climbing.z < -0.2
+        client.close()
+
+
+def test_message_interval_timesync_ping_and_mission_list() -> None:
+    with running_swarm(lockstep=True) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        client.set_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000)
+        client.set_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000)
+        assert client.command_acks(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 32) == [0]
+        assert client.wait("MESSAGE_INTERVAL").interval_us == 20_000
+        stamps: list[int] = []
+        while len(stamps) < 20:
+            message = client.wait("ATTITUDE", 3.0)
+            stamps.append(message.time_boot_ms)
+        gaps = {b - a for a, b in zip(stamps, stamps[1:])}
+        assert gaps == {20}
+        client.mav.timesync_send(0, 123456789)
+        reply = client.wait("TIMESYNC", 3.0, lambda m: m.ts1 == 123456789)
+        assert reply.tc1 > 0
+        client.mav.ping_send(42_000, 17, 0, 0)
+        pong = client.wait("PING", 3.0, lambda m: m.seq == 17)
+        assert (pong.time_usec, pong.target_system, pong.target_component) == (42_000, 245, 190)
+        client.mav.mission_request_list_send(1, 1, 0)
+        assert client.wait("MISSION_COUNT", 3.0).count == 0
+        client.close()
