@@ -132,6 +132,13 @@ class Graph:
         return Graph(new_index[self.edges_i[keep]], new_index[self.edges_j[keep]],
                      self.weights[keep], self.pins[~removed])
 
+    def repeated(self, copies: int) -> Graph:
+        """``copies`` disconnected copies of this graph, pins included; copy c holds vehicles
+        c·n … c·n + n − 1. Runs independent formations (e.g. several scenarios) in one call."""
+        shift = (np.arange(copies) * self.n)[:, None]
+        return Graph((self.edges_i + shift).ravel(), (self.edges_j + shift).ravel(),
+                     np.tile(self.weights, copies), np.tile(self.pins, copies))
+
     def neighbour_sum(self, edge_values: np.ndarray) -> np.ndarray:
         """Σ_j a_ij f(x_i − x_j) for every vehicle, from an odd f evaluated once per edge.
 
