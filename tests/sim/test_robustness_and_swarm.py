@@ -1,0 +1,107 @@
+"""Garbage on the wire, other systems' messages, signing, and three vehicles in one process."""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from tests.sim.conftest import Client, fly_for, lockstep_step, running_swarm, start_offboard
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def _frame(message: object, system: int = 245, component: int = 190) -> bytes:
+    codec = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
+    return bytes(message.pack(codec))  # type: ignore[attr-defined]
+
+
+def test_garbage_and_other_systems_are_counted_and_flight_continues() -> None:
+    with running_swarm(lockstep=True) as (thread, port):
+        client = Client(port)
+        client.heartbeat()
+        start_offboard(client)
+        fly_for(client, 0.6, lambda: client.send_attitude(thrust=0.56))
+        vehicle_port = port + 1
+        rng = random.Random(3)
+        arm_other = _frame(mavlink.MAVLink_command_long_message(9, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0))
+        bad_crc = bytearray(_frame(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)))
+        bad_crc[-1] ^= 0xFF
+        unknown = bytearray(_frame(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)))
+        unknown[7:10] = (50000).to_bytes(3, "little")
+        garbage = [bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))) for _ in range(100)]
+        garbage += [bytes(bad_crc)] * 10 + [arm_other[:-5]] * 10 + [bytes(unknown)] * 10 + [arm_other] * 10
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        before = thread.call(lambda: thread.swarm.counters(0))
+
+        def send_with_garbage() -> None:
+            for _ in range(4):
+                if garbage:
+                    sender.sendto(garbage.pop(), ("127.0.0.1", vehicle_port))
+            client.send_attitude(thrust=0.56)
+
+        flying = fly_for(client, 1.5, send_with_garbage)
+        sender.close()
+        after = thread.call(lambda: thread.swarm.counters(0))
+        assert after["bad_crc"] - before["bad_crc"] >= 10
+        assert after["unknown_message_id"] - before["unknown_message_id"] >= 1
+        assert after["malformed"] > before["malformed"]
+        assert after["other_system"] - before["other_system"] == 10
+        heartbeat = client.heartbeat()
+        assert heartbeat.base_mode & 128 and heartbeat.system_status == mavlink.MAV_STATE_ACTIVE
+        assert flying.z < -0.3
+        client.mav.param_request_read_send(1, 1, b"MPC_THR_HOVER", -1)
+        assert client.wait("PARAM_VALUE").param_value == pytest.approx(0.5)
+        client.close()
+
+
+def test_signing_rejects_unsigned_frames() -> None:
+    key = os.urandom(32)
+    with running_swarm(signing_key=key) as (thread, port):
+        plain = Client(port)
+        plain.wait("HEARTBEAT", 3.0, lambda m: True)
+        plain.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        with pytest.raises(AssertionError):
+            plain.wait("COMMAND_ACK", 1.0)
+        assert thread.call(lambda: thread.swarm.counters(0))["bad_signature"] >= 1
+        plain.close()
+        signed = Client(port)
+        signed.mav.signing.secret_key = key
+        signed.mav.signing.sign_outgoing = True
+        signed.mav.signing.link_id = 1
+        signed.mav.signing.timestamp = 1 << 40
+        signed.heartbeat()
+        assert signed.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
+        signed.close()
+
+
+def test_three_vehicles_fly_independently() -> None:
+    starts = [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [0.0, 5.0, 1.0]]
+    with running_swarm(count=3, lockstep=True, initial_positions_enu=starts) as (thread, port):
+        clients = [Client(port + i, target_system=i + 1) for i in range(3)]
+        for c in clients:
+            assert c.heartbeat().get_srcSystem() == c.target_system
+        for c in clients:
+            c.set_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000)
+        thrusts = [0.6, 0.45, 0.55]
+        positions = {}
+        for period in range(75):
+            for c, thrust in zip(clients, thrusts):
+                c.send_attitude(thrust=thrust)
+            for c in clients:
+                positions[c.target_system] = lockstep_step(c, lambda: None)
+            if period == 10:
+                for c in clients:
+                    assert c.command_acks(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0, count=2) == [0, 0]
+                    assert c.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
+        heights = [-positions[i].z for i in (1, 2, 3)]
+        assert heights[0] > heights[2] > 0.2 and heights[1] == pytest.approx(0.0, abs=1e-6)
+        truth = thread.call(thread.swarm.true_positions_enu)
+        assert truth[2][2] == pytest.approx(1.0 + heights[2], abs=0.05), "local frames start at each vehicle"
+        globals_ = [c.wait("GLOBAL_POSITION_INT") for c in clients]
+        assert globals_[1].lon > globals_[0].lon and globals_[2].lat > globals_[0].lat
+        for c in clients:
+            c.close()
