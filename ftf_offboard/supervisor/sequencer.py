@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ftf_offboard import frames
 from ftf_offboard.config import FlightConfig
 from ftf_offboard.supervisor import failsafe
 from ftf_offboard.supervisor.autopilot import FlightMode
@@ -52,7 +53,10 @@ TAKEOFF_MIN_CLIMB_M = 0.5
 """Every vehicle climbs at least this much, even from a start above the takeoff altitude, m."""
 TAKEOFF_POSITION_TOLERANCE_M = 0.15
 TAKEOFF_SPEED_TOLERANCE_MPS = 0.2
-TAKEOFF_SETTLE_TIMEOUT_S = 5.0
+TAKEOFF_YAW_TOLERANCE_RAD = 0.05
+"""The formation starts only once every heading is this close to ψ_d: (23) computes roll and
+pitch for ψ_d, so a vehicle still turning would push its thrust the wrong way."""
+TAKEOFF_SETTLE_TIMEOUT_S = 10.0
 """The formation starts at most this long after the takeoff reference stopped, seconds."""
 LAND_TIMEOUT_S = 90.0
 """Longest wait for every landing vehicle to disarm, seconds."""
@@ -256,8 +260,13 @@ class Sequencer:
         return self._no_stream()
 
     def _hold_initial_yaw(self) -> None:
+        """ψ_d from the yaw policy, fixed before takeoff so every vehicle turns to it on the way up."""
         if self.config.yaw.policy == "hold_initial":
             self.formation_yaw = self.state.euler_enu()[:, 2].copy()
+        elif self.config.yaw.policy == "along_track":
+            velocity = self.config.leader.sample(0.0)[1]
+            if math.hypot(velocity[0], velocity[1]) > 0.0:
+                self.formation_yaw[:] = math.atan2(velocity[1], velocity[0])
 
     def _stream(self, now_s: float) -> TickPlan:
         if now_s - self.phase_start_s >= PRESTREAM_S:
@@ -314,7 +323,9 @@ class Sequencer:
             targets = leader[0] + formation.offsets[commanded]
             error = np.linalg.norm(self.state.positions_enu()[commanded] - targets, axis=1)
             speed = np.linalg.norm(self.state.velocities_enu()[commanded], axis=1)
-            settled = bool((error < TAKEOFF_POSITION_TOLERANCE_M).all() and (speed < TAKEOFF_SPEED_TOLERANCE_MPS).all())
+            yaw_error = np.abs(frames.wrap_angle(self.state.euler_enu()[commanded, 2] - self.formation_yaw[commanded]))
+            settled = bool((error < TAKEOFF_POSITION_TOLERANCE_M).all() and (speed < TAKEOFF_SPEED_TOLERANCE_MPS).all()
+                           and (yaw_error < TAKEOFF_YAW_TOLERANCE_RAD).all())
             if settled or elapsed >= reference.duration_s + TAKEOFF_SETTLE_TIMEOUT_S:
                 self._start_formation(now_s)
                 return self._formation_step(now_s)
