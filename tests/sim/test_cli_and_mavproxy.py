@@ -1,0 +1,91 @@
+"""``ftf-offboard sim`` as a process: ready line, clean stop, one-line errors; MAVProxy headless."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import signal
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ChildProcesses, free_udp_port_block
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def _ready_line(child: object) -> str:
+    line = child.stdout.readline()  # type: ignore[attr-defined]
+    assert line.startswith("ready: "), line
+    return line
+
+
+def test_sim_prints_ready_and_stops_cleanly_on_sigterm(children: ChildProcesses) -> None:
+    ports = free_udp_port_block(4)
+    child = children.ftf_offboard(
+        "sim", "--count", "2", "--target-base-port", str(ports), "--bind-base-port", str(ports + 2),
+        "--initial-positions", "0,0,0;3,0,0", "--lockstep",
+    )
+    line = _ready_line(child)
+    assert "2 vehicles" in line and f"{ports + 2}-{ports + 3}" in line
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", ports + 1))
+    listener.settimeout(3.0)
+    data, (_, source_port) = listener.recvfrom(2048)
+    assert data[0] == 0xFD and source_port == ports + 3
+    listener.close()
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(10) == 0
+
+
+@pytest.mark.parametrize(
+    "arguments, fragment",
+    [
+        (["--initial-positions", "1,2"], "initial positions"),
+        (["--signing-key", "zz"], "signing-key"),
+        (["--param", "NOPE=1"], "NOPE"),
+    ],
+)
+def test_bad_arguments_are_one_line_exit_2(children: ChildProcesses, arguments: list[str], fragment: str) -> None:
+    child = children.ftf_offboard("sim", *arguments)
+    out, err = child.communicate(timeout=20)
+    assert child.returncode == 2
+    assert len(err.strip().splitlines()) == 1 and fragment in err
+    assert "Traceback" not in err
+
+
+def test_port_in_use_is_named(children: ChildProcesses) -> None:
+    port = free_udp_port_block(2)
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", port + 1))
+    try:
+        child = children.ftf_offboard("sim", "--target-base-port", str(port), "--bind-base-port", str(port + 1))
+        _, err = child.communicate(timeout=20)
+    finally:
+        taken.close()
+    assert child.returncode == 2 and str(port + 1) in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
+def test_mavproxy_headless_reads_mode_and_parameters(children: ChildProcesses, tmp_path: Path) -> None:
+    ports = free_udp_port_block(2)
+    sim = children.ftf_offboard("sim", "--target-base-port", str(ports), "--bind-base-port", str(ports + 1))
+    _ready_line(sim)
+    proxy = children.start(
+        ["mavproxy.py", f"--master=udpin:127.0.0.1:{ports}", "--non-interactive"],
+        cwd=tmp_path, stdin=subprocess.DEVNULL,
+    )
+    parameters = tmp_path / "mav.parm"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not parameters.exists():
+        time.sleep(0.2)
+    assert parameters.exists(), "MAVProxy saved no parameter file"
+    time.sleep(0.5)
+    proxy.send_signal(signal.SIGTERM)
+    out, _ = proxy.communicate(timeout=10)
+    assert "Detected vehicle 1:1" in out and "Mode LOITER" in out
+    values = dict(line.split()[:2] for line in parameters.read_text().splitlines() if line.strip())
+    assert float(values["MPC_THR_HOVER"]) == pytest.approx(0.5)
+    assert values["MAV_SYS_ID"] == "1", "PX4's bytewise INT32 encoding, decoded by MAVProxy"
