@@ -9,7 +9,9 @@ next), with pymavlink's robust parsing, so garbage is counted instead of raised:
 - ``unknown_message_id``: well-formed frames of a message id the dialect does not define;
 - ``malformed``: bytes that are no frame at all (bad prefix, bad length, truncated).
 
-Peers are learned from incoming datagrams, the way PX4 and MAVSDK answer "whoever talks to
+Unsigned traffic takes the fast codec of :mod:`ftf_offboard.mavlink.codec` (the same pymavlink
+message objects, several times cheaper); signed traffic and anything unusual take pymavlink's
+own parser. Peers are learned from incoming datagrams, the way PX4 and MAVSDK answer "whoever talks to
 them"; :meth:`MavlinkEndpoint.send` goes to one address, or to the fixed remote plus every peer.
 """
 
@@ -25,6 +27,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.errors import UsageError
+from ftf_offboard.mavlink.codec import decode_unsigned, pack_unsigned
 
 Address = tuple[str, int]
 MessageHandler = Callable[[Any, Address], None]
@@ -114,6 +117,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         signing_key: bytes | None = None,
     ) -> None:
         self.codec = new_codec(source_system, source_component, signing_key)
+        self._signing = signing_key is not None
         self.counters = LinkCounters()
         self.remote = remote
         self.peers: dict[Address, float] = {}
@@ -186,9 +190,22 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.counters.send_errors += 1
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
-        """Parse one datagram on its own and deliver its valid messages."""
+        """Parse one datagram on its own and deliver its valid messages.
+
+        Without signing, the common case (one valid unsigned frame) takes the fast codec;
+        everything else goes through pymavlink's robust parser, which classifies it.
+        """
         counters = self.counters
         counters.datagrams_received += 1
+        if not self._signing:
+            message = decode_unsigned(data)
+            if message is not None:
+                counters.messages_received += 1
+                if self._on_frame is not None:
+                    self._on_frame(data, True)
+                self._on_message(message, addr)
+                self._remember_peer(addr)
+                return
         codec = self.codec
         codec.buf = bytearray()
         codec.buf_index = 0
@@ -228,9 +245,12 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
     def pack(self, message: Any) -> bytes:
         """Encode ``message`` as a MAVLink 2 frame from this endpoint's ids, advancing the sequence."""
         codec = self.codec
-        frame = message.pack(codec)
+        if self._signing:
+            frame = bytes(message.pack(codec))
+        else:
+            frame = pack_unsigned(message, codec.seq, codec.srcSystem, codec.srcComponent)
         codec.seq = (codec.seq + 1) % 256
-        return bytes(frame)
+        return frame
 
     def send(self, message: Any, addr: Address | None = None) -> None:
         """Send ``message`` to ``addr``, or to the fixed remote and every peer heard from."""
