@@ -158,8 +158,12 @@ class Swarm:
     ) -> None:
         await self.stop()
 
-    async def start(self) -> None:
-        """Bind every socket, then start the clock. Raises UsageError naming a port in use."""
+    async def start(self, *, run_clock: bool = True) -> None:
+        """Bind every socket, then start the clock. Raises UsageError naming a port in use.
+
+        With ``run_clock=False`` nothing advances by itself: :meth:`advance` steps the clock
+        (benchmarks measure the simulator's own cost that way).
+        """
         options = self.options
         try:
             for i, vehicle in enumerate(self.vehicles):
@@ -172,7 +176,14 @@ class Swarm:
             await self._close_endpoints()
             raise
         self.clock.reanchor()
-        self._task = asyncio.get_running_loop().create_task(self._run(), name="ftf-offboard-sim-clock")
+        if run_clock:
+            self._task = asyncio.get_running_loop().create_task(self._run(), name="ftf-offboard-sim-clock")
+
+    def advance(self, seconds: float) -> None:
+        """Step ``seconds`` of simulated time now, without waiting, in lockstep periods (telemetry
+        sent at the end of each); only for a swarm started with ``run_clock=False``."""
+        for _ in range(round(seconds * MICROSECONDS_PER_SECOND / self._period_us)):
+            self._advance_period()
 
     async def _open_link(self, vehicle: Vehicle, local: Address, remote: Address, rates: Mapping[int, float]) -> None:
         holder: list[Link] = []

@@ -1,0 +1,93 @@
+"""Real-time factor and CPU per vehicle of the built-in simulator for 1, 3, 10 and 100 vehicles.
+
+What is measured is the simulator's own cost with no client: physics and the attitude loop at
+1 kHz for the whole fleet (one numpy step), the 100 Hz outer loop (commanders, navigators,
+position loop) and every vehicle's PX4-default telemetry (~280 messages/s each, packed by
+pymavlink and sent with ``sendto`` to a closed loopback port), stepped back to back through
+``Swarm.advance`` without waiting. Real-time factor = simulated seconds per wall second (> 1:
+faster than real time); CPU per vehicle = process CPU seconds per simulated second / n.
+
+Each figure is also printed as a ratio to a baseline measured in the same process (one pymavlink
+pack of one ATTITUDE message), so runs on different or loaded machines can be compared.
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/sim.py``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from ftf_offboard.sim import Swarm, SwarmOptions  # noqa: E402
+
+FLEET_SIZES = (1, 3, 10, 100)
+SIMULATED_SECONDS = {1: 3.0, 3: 3.0, 10: 2.0, 100: 1.0}
+
+
+def _free_block(count: int) -> int:
+    """First of ``count`` consecutive free loopback UDP ports (away from PX4's 14540–14550)."""
+    for base in range(41000, 60000, count + 7):
+        sockets = []
+        try:
+            for port in range(base, base + count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sockets.append(s)
+                s.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in sockets:
+                s.close()
+    raise RuntimeError("no free UDP port block")
+
+
+def baseline_pack_us(repeats: int = 20000) -> float:
+    """Microseconds to pack one ATTITUDE message with pymavlink (the baseline unit)."""
+    codec = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    message = mavlink.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        message.pack(codec, force_mavlink1=False)
+    return (time.perf_counter() - start) / repeats * 1e6
+
+
+async def measure(count: int, seconds: float) -> tuple[float, float, int]:
+    """(real-time factor, CPU s per simulated s, messages sent) for ``count`` vehicles."""
+    base = _free_block(2 * count)
+    options = SwarmOptions(count=count, target_base_port=base, bind_base_port=base + count)
+    swarm = Swarm(options)
+    await swarm.start(run_clock=False)
+    try:
+        swarm.advance(0.2)
+        sent_before = sum(swarm.counters(i)["messages_sent"] for i in range(count))
+        wall, cpu = time.perf_counter(), time.process_time()
+        swarm.advance(seconds)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        sent = sum(swarm.counters(i)["messages_sent"] for i in range(count)) - sent_before
+    finally:
+        await swarm.stop()
+    return seconds / wall, cpu / seconds, sent
+
+
+async def main() -> None:
+    baseline = baseline_pack_us()
+    print(f"baseline: pymavlink pack of one ATTITUDE = {baseline:.2f} µs")
+    print(f"{'vehicles':>8} {'real-time factor':>17} {'CPU/vehicle (ms per sim s)':>28} "
+          f"{'msgs/sim s':>11} {'CPU per msg-equivalent (× baseline)':>36}")
+    for count in FLEET_SIZES:
+        seconds = SIMULATED_SECONDS[count]
+        factor, cpu_per_s, sent = await measure(count, seconds)
+        per_vehicle_ms = cpu_per_s / count * 1000.0
+        messages_per_s = sent / seconds
+        ratio = cpu_per_s * 1e6 / max(messages_per_s, 1.0) / baseline
+        print(f"{count:>8} {factor:>17.2f} {per_vehicle_ms:>28.1f} {messages_per_s:>11.0f} {ratio:>36.1f}")
+
+
+if __name__ == "__main__":
+    asyncio.run(main())
