@@ -17,6 +17,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from ftf_offboard.config import FlightConfig, VehicleConfig, load_config
+from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import (
     ActuatorLimits,
     ObserverGains,
@@ -53,9 +54,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate ``args.config`` (UsageError on the first problem) and print the report."""
+    for option, value in (("--threshold", args.threshold), ("--horizon", args.horizon)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise UsageError(f"{option}: expected a number > 0, got {value:g}")
     config = load_config(args.config, probe_ports=not args.offline)
+    probed = "not checked (--offline)" if args.offline else "udpin ports free, serial devices present"
     for line in report_lines(config, threshold_m=args.threshold, horizon_s=args.horizon):
         print(line)
+        if line.endswith(": valid"):
+            print(f"connections: {probed}")
     return 0
 
 

@@ -92,3 +92,15 @@ def test_check_accepts_origins_and_starts_from_the_takeoff_points(tmp_path: Path
     start, how = initial_positions(config)
     assert how == "at rest at each vehicle's takeoff point"
     assert start.tolist() == [[-5.0, 2.0, 1.0], [2.0, -4.0, 1.0], [1.0, 3.0, 1.0]]
+
+
+@pytest.mark.parametrize("option", ["--threshold", "--horizon"])
+def test_check_rejects_non_positive_measurement_options(option: str) -> None:
+    result = _check("--offline", option, "0", str(SECTION4))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr == f"ftf-offboard: error: {option}: expected a number > 0, got 0\n"
+
+
+def test_check_says_whether_connections_were_probed(tmp_path: Path) -> None:
+    offline = _check("--offline", "--horizon", "5", str(SECTION4))
+    assert "connections: not checked (--offline)" in offline.stdout
