@@ -29,9 +29,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no live status display")
 
 
-def new_run_dir(log_dir: Path) -> Path:
+def new_run_dir(log_dir: Path, prefix: str = "") -> Path:
     """A fresh time-stamped directory name under ``log_dir`` (not created)."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
+    stamp = prefix + time.strftime("%Y%m%d-%H%M%S")
     candidate = log_dir / stamp
     suffix = 1
     while candidate.exists():

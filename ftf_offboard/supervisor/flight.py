@@ -120,7 +120,7 @@ class Flight:
         self.logs = RunLogs(run_dir, self.names)
         vehicles = config.vehicles
         self.limits = Limits(
-            actuator=_tightest_limits(config),
+            actuator=fleet_limits(config),
             hover_thrust=np.array([v.hover_thrust for v in vehicles]),
             thrust_min=np.array([v.min_thrust for v in vehicles]),
             thrust_max=np.array([v.max_thrust for v in vehicles]),
@@ -279,6 +279,7 @@ class Flight:
             "formation_start_s": record.formation_start_s,
             "formation_start_state": record.formation_start_state,
             "origin": None if state.origin is None else vars(state.origin),
+            "formation_yaw_rad": sequencer.formation_yaw.tolist(),
             "results": self._history.summary(self.names),
         })
         return summary
@@ -289,7 +290,7 @@ def _fmt(values: Any) -> list[str]:
     return [f"{float(v):.6g}" for v in values]
 
 
-def _tightest_limits(config: FlightConfig) -> ActuatorLimits:
+def fleet_limits(config: FlightConfig) -> ActuatorLimits:
     """One ActuatorLimits for the whole fleet: the tightest of every vehicle's own."""
     limits = [v.actuator_limits for v in config.vehicles]
     return ActuatorLimits(
