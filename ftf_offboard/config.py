@@ -9,10 +9,8 @@ SI units and the paper's frame (radians, ENU yaw). The schema is documented in d
 
 from __future__ import annotations
 
-import errno
 import math
 import os
-import socket
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +27,7 @@ from ftf_offboard.laws.consensus import SCHEMES, ConsensusGains
 from ftf_offboard.laws.graph import Graph
 from ftf_offboard.laws.thrust import STANDARD_GRAVITY_MPS2, ActuatorLimits
 from ftf_offboard.mavlink.connection import ConnectionSpec, parse_connection_url
+from ftf_offboard.preflight import check_connections_available, check_plan_fits_safety
 from ftf_offboard.trajectories import (
     CircleTrajectory,
     HoldTrajectory,
@@ -215,8 +214,9 @@ class FlightConfig:
 def load_config(path: str | os.PathLike[str], *, probe_ports: bool = True) -> FlightConfig:
     """Read and validate the TOML config at ``path``.
 
-    With ``probe_ports`` (the default) every ``udpin`` address is bound for a moment to check
-    that it is free, and every serial device must exist. Raises UsageError (one line).
+    Also checks the planned flight against the safety limits and, with ``probe_ports`` (the
+    default), that every ``udpin`` address can be bound and every serial device exists
+    (:mod:`ftf_offboard.preflight`). Raises UsageError (one line).
     """
     source = Path(path)
     try:
@@ -228,13 +228,19 @@ def load_config(path: str | os.PathLike[str], *, probe_ports: bool = True) -> Fl
     except tomllib.TOMLDecodeError as error:
         raise UsageError(f"{source}: TOML syntax error: {error}") from None
     config = parse_config(data, str(source))
+    check_plan_fits_safety(config)
     if probe_ports:
         check_connections_available(config)
     return config
 
 
 def parse_config(data: dict[str, object], source: str) -> FlightConfig:
-    """Validate an already parsed TOML document; ``source`` names it in errors."""
+    """Validate an already parsed TOML document field by field; ``source`` names it in errors.
+
+    The checks that need the whole config (the planned flight against the safety limits) and
+    the machine (ports, devices) are in :mod:`ftf_offboard.preflight`; :func:`load_config`
+    runs them.
+    """
     root = Table(source, "", data)
     root.expect_only(TOP_LEVEL_TABLES)
     mission = root.table("mission")
@@ -267,8 +273,6 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     mqtt = _mqtt(mqtt_table, Path(source).stem) if "mqtt" in root else None
 
     duration_s = mission_duration_s if mission_duration_s is not None else leader.duration_s
-    _check_takeoff_points_fit_safety(root, vehicles, takeoff_altitude_m, safety)
-    _check_flight_fits_safety(root, leader, offsets, names, takeoff_altitude_m, duration_s, safety)
     return FlightConfig(
         source=Path(source), vehicles=vehicles, graph=graph, offsets=offsets, formation_shape=shape,
         leader=leader, gains=gains, scheme=scheme, control_rate_hz=rate_hz, yaw=yaw, limits=limits,
@@ -579,87 +583,3 @@ def _mqtt(table: Table, default_fleet: str) -> MqttConfig:
     except ValueError as error:
         raise table.error("fleet" if "fleet" in str(error) else "prefix", str(error)) from None
     return MqttConfig(broker=broker, topics=topics)
-
-
-#: Samples per second of the leader trajectory when checking it against the safety limits.
-_SAFETY_SAMPLES_PER_S = 20.0
-#: Horizon checked for an unbounded trajectory, seconds (periodic ones repeat within it).
-_UNBOUNDED_CHECK_HORIZON_S = 600.0
-
-
-def _check_flight_fits_safety(
-    root: Table, leader: Trajectory, offsets: np.ndarray, names: tuple[str, ...],
-    takeoff_altitude_m: float, duration_s: float | None, safety: SafetyConfig,
-) -> None:
-    """The takeoff altitude and the planned formation p_d(t) + Δ_i − Δ̄ must be inside the
-    geofence and above the minimum altitude, and the leader slower than the maximum speed."""
-    fence_min, fence_max = np.array(safety.geofence_min_m), np.array(safety.geofence_max_m)
-    if not (fence_min[2] < takeoff_altitude_m < fence_max[2] and takeoff_altitude_m >= safety.min_altitude_m):
-        raise root.error(
-            "mission.takeoff_altitude_m",
-            f"expected an altitude inside the geofence's z range ({fence_min[2]:g}, {fence_max[2]:g}) "
-            f"and at least safety.min_altitude_m = {safety.min_altitude_m:g}, got {takeoff_altitude_m:g}",
-        )
-    horizon = duration_s if duration_s is not None else _UNBOUNDED_CHECK_HORIZON_S
-    centred = offsets - offsets.mean(axis=0)
-    for t in np.linspace(0.0, horizon, int(horizon * _SAFETY_SAMPLES_PER_S) + 2):
-        position, velocity, _ = leader.sample(float(t))
-        speed = float(np.linalg.norm(velocity))
-        if speed > safety.max_speed_mps:
-            raise root.error(
-                "leader",
-                f"the leader moves at {speed:.3g} m/s at t = {t:.1f} s, above safety.max_speed_mps = "
-                f"{safety.max_speed_mps:g}",
-            )
-        targets = position + centred
-        outside = np.any((targets < fence_min) | (targets > fence_max), axis=1)
-        if outside.any():
-            first = int(np.argmax(outside))
-            raise root.error(
-                "leader",
-                f"the formation leaves safety's geofence at t = {t:.1f} s "
-                f"({names[first]!r} at {np.round(targets[first], 2).tolist()})",
-            )
-        if np.any(targets[:, 2] < safety.min_altitude_m):
-            raise root.error(
-                "leader",
-                f"the formation goes below safety.min_altitude_m = {safety.min_altitude_m:g} at t = {t:.1f} s",
-            )
-
-
-def _check_takeoff_points_fit_safety(
-    root: Table, vehicles: tuple[VehicleConfig, ...], takeoff_altitude_m: float, safety: SafetyConfig
-) -> None:
-    """A configured local origin, climbed to the takeoff altitude, must be inside the geofence."""
-    fence_min, fence_max = np.array(safety.geofence_min_m), np.array(safety.geofence_max_m)
-    for k, vehicle in enumerate(vehicles):
-        if vehicle.origin_enu_m is None:
-            continue
-        takeoff_point = np.array(vehicle.origin_enu_m) + np.array([0.0, 0.0, takeoff_altitude_m])
-        if np.any((takeoff_point < fence_min) | (takeoff_point > fence_max)):
-            raise root.error(
-                f"vehicles[{k}].origin_enu_m",
-                f"vehicle {vehicle.name!r} would take off to {takeoff_point.tolist()}, outside safety's geofence",
-            )
-
-
-def check_connections_available(config: FlightConfig) -> None:
-    """Bind every distinct ``udpin`` address for a moment (shared URLs once) and check that every
-    serial device exists; raise UsageError naming the first vehicle and URL that fails."""
-    probed: set[ConnectionSpec] = set()
-    for k, vehicle in enumerate(config.vehicles):
-        spec = vehicle.connection
-        if spec in probed:
-            continue
-        probed.add(spec)
-        where = f"{config.source}: vehicles[{k}].url"
-        if spec.scheme == "udpin":
-            try:
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-                    probe.bind(spec.address)
-            except OSError as error:
-                reason = "port in use" if error.errno == errno.EADDRINUSE else (error.strerror or str(error))
-                message = f"{where}: {reason}: vehicle {vehicle.name!r} cannot listen on {vehicle.url}"
-                raise UsageError(message) from None
-        elif spec.scheme == "serial" and not Path(spec.device).exists():
-            raise UsageError(f"{where}: serial device {spec.device} does not exist (vehicle {vehicle.name!r})")
