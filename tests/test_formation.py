@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ftf_offboard.formation import (
     followers_without_leader_path,
@@ -70,3 +72,16 @@ def test_graph_from_edges_matches_the_laws_path_graph() -> None:
     assert graph.n == 3 and graph.is_connected() and graph.reaches_leader()
     assert graph.neighbours(1).tolist() == [0, 2]
     np.testing.assert_array_equal(graph.pins, [1.0, 0.0, 0.0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    count=st.integers(1, 8),
+    pairs=st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7)), max_size=12),
+    pinned=st.sets(st.integers(0, 7), max_size=3),
+)
+def test_leader_reachability_agrees_with_the_laws_graph(count: int, pairs, pinned) -> None:
+    edges = list({(min(i, j), max(i, j), 1.0) for i, j in pairs if i != j and i < count and j < count})
+    pins = np.array([1.0 if k in pinned else 0.0 for k in range(count)])
+    graph = graph_from_edges(count, edges, pins)
+    assert (not followers_without_leader_path(count, edges, pins)) == graph.reaches_leader()
