@@ -62,6 +62,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="run directory (default: runs/demo-<time>)")
     parser.add_argument("--realtime", action="store_true",
                         help="fly in real time on the wall clock instead of the simulator's lockstep")
+    parser.add_argument("--port-base", type=int, default=None, metavar="PORT",
+                        help="use UDP ports PORT..PORT+5 on 127.0.0.1 (default: free ones found at start)")
     parser.add_argument("--duration", type=float, default=DEMO_DURATION_S, metavar="S",
                         help=f"formation flight time, s (default {DEMO_DURATION_S:g})")
 
@@ -106,11 +108,25 @@ def config_for_ports(config: FlightConfig, target_base_port: int, origin: Geodet
     return dataclasses.replace(config, vehicles=vehicles, origin=origin, duration_s=duration_s)
 
 
+_PR_SET_PDEATHSIG = 1
+"""Linux prctl option: signal to receive when the parent process dies."""
+
+
+def _stop_with_parent() -> None:
+    """In the child, before exec: on Linux ask for SIGTERM when the demo dies, even by SIGKILL,
+    so the simulator never outlives it. Elsewhere the context manager alone stops it."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 class SimulatorProcess:
     """The built-in simulator as a child process, stopped on exit whatever happens.
 
     It runs in its own session, so a Ctrl-C at the terminal reaches only the supervisor, which
-    then lands the vehicles before the simulator is stopped.
+    then lands the vehicles before the simulator is stopped; on Linux it also receives SIGTERM
+    if the demo itself dies.
     """
 
     def __init__(self, argv: list[str]) -> None:
@@ -120,7 +136,8 @@ class SimulatorProcess:
 
     def __enter__(self) -> SimulatorProcess:
         self.process = subprocess.Popen(  # noqa: S603 - our own interpreter and module
-            self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+            self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+            preexec_fn=_stop_with_parent)
         threading.Thread(target=self._drain_stderr, daemon=True).start()
         ready = self._wait_ready()
         if ready is None:
@@ -247,8 +264,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--duration: expected seconds > 0, got {args.duration:g}")
     base_config = embedded_config()
     count = len(base_config.vehicles)
-    target_port = free_port_block(count)
-    bind_port = free_port_block(count, avoid=range(target_port, target_port + count))
+    if args.port_base is not None:
+        if not 1024 <= args.port_base <= 65535 - 2 * count:
+            raise UsageError(f"--port-base: expected a port from 1024 to {65535 - 2 * count}, got {args.port_base}")
+        target_port, bind_port = args.port_base, args.port_base + count
+    else:
+        target_port = free_port_block(count)
+        bind_port = free_port_block(count, avoid=range(target_port, target_port + count))
     home = PX4_SITL_HOME
     config = config_for_ports(base_config, target_port, home, args.duration)
     run_dir = args.out if args.out is not None else new_run_dir(Path("runs"), prefix="demo-")
