@@ -181,6 +181,13 @@ def _formation_lines(config: FlightConfig) -> Iterator[str]:
     yield f"leader: {_describe(config.leader)}"
     flight = "until Ctrl-C" if config.duration_s is None else f"{config.duration_s:g} s"
     yield f"mission: takeoff to {config.takeoff_altitude_m:g} m, formation flight {flight}, logs in {config.log_dir}/"
+    origin = config.origin
+    yield "origin: " + (
+        f"lat {origin.lat_deg:.9g}°, lon {origin.lon_deg:.9g}°, {origin.alt_m:g} m AMSL" if origin is not None
+        else "the first vehicle's first global position"
+    )
+    if config.mqtt is not None:
+        yield f"mqtt: {config.mqtt.broker}, topics under {config.mqtt.topics.root}/"
 
 
 def _control_lines(config: FlightConfig) -> Iterator[str]:
@@ -228,7 +235,7 @@ def _settling_lines(config: FlightConfig, threshold_m: float, horizon_s: float) 
     yield (
         f"  disturbance observer (24), on the vehicle (built-in simulator's firmware, gains "
         f"ρ1 {gains.rho1:g}, ρ2 {gains.rho2:g}, ρ3 {gains.rho3:g}, α {gains.alpha:g}; Table 1 disturbances, "
-        f"L2 = {rate_bound:.4g} rad/s³): T_f ≤ {bound:.3g} s (bound (25), as reconstructed in docs)"
+        f"L2 = {rate_bound:.4g} rad/s³): T_f ≤ {bound:.3g} s (bound (25), as reconstructed in laws.observer_settling_bound)"
     )
     yield (
         "  attitude loop (27): fixed-time by Theorem 2, no closed-form bound in the paper; "

@@ -104,3 +104,10 @@ def test_check_rejects_non_positive_measurement_options(option: str) -> None:
 def test_check_says_whether_connections_were_probed(tmp_path: Path) -> None:
     offline = _check("--offline", "--horizon", "5", str(SECTION4))
     assert "connections: not checked (--offline)" in offline.stdout
+
+
+def test_report_names_the_origin_and_the_bus() -> None:
+    config = load_config(REPO / "docker" / "formation.toml", probe_ports=False)
+    report = "\n".join(report_lines(config, horizon_s=5.0))
+    assert "origin: lat 47.397742°, lon 8.545594°, 488 m AMSL" in report
+    assert "mqtt: mqtt://127.0.0.1:1883, topics under ftf/sitl/" in report
