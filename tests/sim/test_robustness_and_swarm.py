@@ -9,6 +9,7 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from tests.conftest import free_udp_port_block
 from tests.sim.conftest import Client, fly_for, lockstep_step, running_swarm, start_offboard
 
 pytestmark = pytest.mark.timeout(60)
@@ -105,3 +106,33 @@ def test_three_vehicles_fly_independently() -> None:
         assert globals_[1].lon > globals_[0].lon and globals_[2].lat > globals_[0].lat
         for c in clients:
             c.close()
+
+
+def test_single_target_port_and_gcs_link_carry_every_vehicle() -> None:
+    ports = free_udp_port_block(5)
+    api_port, gcs_port, bind_base = ports, ports + 1, ports + 2
+    options = {"count": 2, "single_target_port": True, "gcs_port": gcs_port}
+    from ftf_offboard.sim import SwarmOptions
+    from tests.sim.conftest import SwarmThread
+
+    thread = SwarmThread(SwarmOptions(target_base_port=api_port, bind_base_port=bind_base, **options))
+    thread.start()
+    try:
+        api = Client(api_port, target_system=1)
+        gcs = Client(gcs_port, target_system=2)
+        seen = set()
+        for _ in range(2000):
+            message = api.recv(0.5)
+            if message is not None and message.get_type() == "HEARTBEAT":
+                seen.add(message.get_srcSystem())
+            if seen == {1, 2}:
+                break
+        assert seen == {1, 2}, "both vehicles send to the one API port"
+        assert gcs.heartbeat().get_srcSystem() == 2
+        assert gcs.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
+        api.target_system = 2
+        assert api.wait("HEARTBEAT", 3.0).base_mode & 128, "armed over the GCS link, seen on the API link"
+        api.close()
+        gcs.close()
+    finally:
+        thread.stop()
