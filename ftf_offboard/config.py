@@ -533,7 +533,7 @@ def _yaw(table: Table) -> YawConfig:
     """``[control.yaw]``: ``policy`` and, for ``fixed``, a compass ``heading_deg`` (0 North, 90 East)."""
     policy = table.string("policy", "fixed", YAW_POLICIES)
     heading_deg = table.number("heading_deg", 90.0, Range(-360.0, 360.0)) if policy == "fixed" else 90.0
-    table.finish()
+    table.finish({"heading_deg": "policy = 'fixed'"})
     return YawConfig(policy=policy, yaw_rad=math.remainder(math.radians(90.0 - heading_deg), 2 * math.pi))
 
 

@@ -173,6 +173,8 @@ BAD_CONFIGS = [
      "formation.columns: not used here (only with shape = 'grid')"),
     ("key of another leader kind", _replace("phase_deg = 90.0", "phase_deg = 90.0\nspeed_mps = 1.0"),
      "leader.speed_mps: not used here (only with kind = 'waypoints')"),
+    ("heading without a fixed yaw", _append('[control.yaw]\npolicy = "along_track"\nheading_deg = 10.0'),
+     "control.yaw.heading_deg: not used here (only with policy = 'fixed')"),
     ("shape without size", _replace("radius_m = 1.0\n\n[formation.graph]", "\n[formation.graph]"),
      "formation.radius_m: missing field: a polygon needs radius_m or spacing_m"),
     ("disconnected graph", _replace('edges = [["a", "b"], ["b", "c", 2.0]]', 'edges = [["a", "b"]]'),
