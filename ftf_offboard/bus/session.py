@@ -1,0 +1,61 @@
+"""The lifecycle every MQTT user here shares: connect, subscribe, read in a task, disconnect."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from types import TracebackType
+from typing import Any
+
+import aiomqtt
+
+from ftf_offboard.bus.bridge_address import BrokerAddress
+from ftf_offboard.errors import UsageError
+
+CONNECT_TIMEOUT_S = 5.0
+"""How long connecting to the broker may take before it is an error, seconds."""
+
+
+class MqttSession:
+    """An aiomqtt client that subscribes to :meth:`subscriptions` and hands every incoming
+    message to :meth:`handle` from a reader task.
+
+    Use as ``async with Subclass(...) as session:``. Failing to reach the broker is a
+    one-line :class:`~ftf_offboard.errors.UsageError` naming it.
+    """
+
+    def __init__(self, broker: BrokerAddress, identifier: str | None = None) -> None:
+        self.broker = broker
+        self.client = aiomqtt.Client(broker.host, broker.port, identifier=identifier, timeout=CONNECT_TIMEOUT_S)
+        self._reader: asyncio.Task[None] | None = None
+
+    def subscriptions(self) -> list[tuple[str, int]]:
+        """(topic, QoS) pairs to subscribe to once connected."""
+        raise NotImplementedError
+
+    def handle(self, topic: str, payload: Any) -> None:
+        """Take one incoming message; must not raise for bad payloads."""
+        raise NotImplementedError
+
+    async def __aenter__(self) -> MqttSession:
+        try:
+            await self.client.__aenter__()
+        except (aiomqtt.MqttError, OSError) as error:
+            raise UsageError(f"mqtt broker {self.broker}: cannot connect ({error})") from None
+        for topic, qos in self.subscriptions():
+            await self.client.subscribe(topic, qos=qos)
+        self._reader = asyncio.create_task(self._read(), name=f"mqtt-{type(self).__name__}")
+        return self
+
+    async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        if self._reader is not None:
+            self._reader.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._reader
+        with contextlib.suppress(aiomqtt.MqttError, OSError):
+            await self.client.__aexit__(exc_type, exc, tb)
+
+    async def _read(self) -> None:
+        with contextlib.suppress(aiomqtt.MqttError):
+            async for message in self.client.messages:
+                self.handle(message.topic.value, message.payload)
