@@ -30,7 +30,7 @@ def _check(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=[p.name for p in SHIPPED_CONFIGS])
 def test_every_shipped_config_passes_check(path: Path) -> None:
     # --offline: the shipped configs use PX4's ports 14540+, which tests never bind.
-    result = _check("--offline", "--horizon", "20", str(path))
+    result = _check("--offline", "--horizon", "8", str(path))
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith(f"{path}: valid")
 

@@ -46,11 +46,12 @@ def test_velocity_and_acceleration_match_central_differences(name: str) -> None:
         assert position.shape == velocity.shape == acceleration.shape == (3,)
 
 
-@pytest.mark.parametrize("name", TRAJECTORIES)
+BOUNDED = [name for name, trajectory in TRAJECTORIES.items() if trajectory.duration_s is not None]
+
+
+@pytest.mark.parametrize("name", BOUNDED)
 def test_after_the_end_the_final_point_is_held_at_rest(name: str) -> None:
     trajectory = TRAJECTORIES[name]
-    if trajectory.duration_s is None:
-        pytest.skip("unbounded")
     end = trajectory.sample(trajectory.duration_s - 1e-9)[0]
     for t in (trajectory.duration_s, trajectory.duration_s + 5.0, 1e6):
         position, velocity, acceleration = trajectory.sample(t)
