@@ -223,6 +223,8 @@ def load_config(path: str | os.PathLike[str], *, probe_ports: bool = True) -> Fl
         text = source.read_text(encoding="utf-8")
     except OSError as error:
         raise UsageError(f"{source}: cannot read the config: {error.strerror or error}") from None
+    except UnicodeDecodeError as error:
+        raise UsageError(f"{source}: cannot read the config: not UTF-8 text (byte {error.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:

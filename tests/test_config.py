@@ -244,8 +244,17 @@ def test_port_in_use_names_the_vehicle_and_url(tmp_path: Path, ports: dict[str, 
 
 
 def test_missing_file_is_a_usage_error(tmp_path: Path) -> None:
-    with pytest.raises(UsageError, match=r"nowhere\.toml: cannot read the config"):
+    with pytest.raises(UsageError, match=r"nowhere\.toml: cannot read the config: No such file or directory"):
         load_config(tmp_path / "nowhere.toml")
+
+
+def test_directory_and_binary_files_are_usage_errors(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match="cannot read the config: Is a directory"):
+        load_config(tmp_path)
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"kp = 1\n\xff\xfe")
+    with pytest.raises(UsageError, match=r"cannot read the config: not UTF-8 text \(byte 7\)"):
+        load_config(binary)
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
