@@ -1,10 +1,12 @@
 """Real-time factor and CPU per vehicle of the built-in simulator for 1, 3, 10 and 100 vehicles.
 
-What is measured is the simulator's own cost with no client: physics and the attitude loop at
-1 kHz for the whole fleet (one numpy step), the 100 Hz outer loop (commanders, navigators,
-position loop) and every vehicle's PX4-default telemetry (~280 messages/s each, packed by
-pymavlink and sent with ``sendto`` to a closed loopback port), stepped back to back through
-``Swarm.advance`` without waiting. Real-time factor = simulated seconds per wall second (> 1:
+What is measured is the simulator's own cost with no client, for vehicles **flying** (armed,
+taken off, holding position: the attitude loop and the position loop at work) and, for
+comparison, **idle** on the ground (disarmed: the physics is skipped while every vehicle rests):
+physics and the attitude loop at 1 kHz for the whole fleet (one numpy step), the 100 Hz outer
+loop (commanders, navigators, position loop) and every vehicle's PX4-default telemetry
+(~240 messages/s each, packed and sent with ``sendto`` to a closed loopback port), stepped back
+to back through ``Swarm.advance`` without waiting. Real-time factor = simulated seconds per wall second (> 1:
 faster than real time); CPU per vehicle = process CPU seconds per simulated second / n.
 
 Each figure is also printed as a ratio to a baseline measured in the same process (one pymavlink
@@ -23,6 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from ftf_offboard.mavlink.px4 import Px4Mode  # noqa: E402
 from ftf_offboard.sim import Swarm, SwarmOptions  # noqa: E402
 
 FLEET_SIZES = (1, 3, 10, 100)
@@ -57,13 +60,20 @@ def baseline_pack_us(repeats: int = 20000) -> float:
     return (time.perf_counter() - start) / repeats * 1e6
 
 
-async def measure(count: int, seconds: float) -> tuple[float, float, int]:
+async def measure(count: int, seconds: float, flying: bool) -> tuple[float, float, int]:
     """(real-time factor, CPU s per simulated s, messages sent) for ``count`` vehicles."""
     base = _free_block(2 * count)
-    options = SwarmOptions(count=count, target_base_port=base, bind_base_port=base + count)
+    options = SwarmOptions(count=count, target_base_port=base, bind_base_port=base + count,
+                           params={"MIS_TAKEOFF_ALT": 1.0})
     swarm = Swarm(options)
     await swarm.start(run_clock=False)
     try:
+        if flying:
+            for commander in swarm.fleet.commanders:
+                commander.arm(swarm.sim_time_s, offboard_signal=False, landed=True)
+                commander.command_mode(Px4Mode.AUTO_TAKEOFF)
+            swarm.advance(1.5)
+            assert (swarm.true_positions_enu()[:, 2] > 0.5).all(), "the fleet did not take off"
         swarm.advance(0.2)
         sent_before = sum(swarm.counters(i)["messages_sent"] for i in range(count))
         wall, cpu = time.perf_counter(), time.process_time()
@@ -78,15 +88,16 @@ async def measure(count: int, seconds: float) -> tuple[float, float, int]:
 async def main() -> None:
     baseline = baseline_pack_us()
     print(f"baseline: pymavlink pack of one ATTITUDE = {baseline:.2f} µs")
-    print(f"{'vehicles':>8} {'real-time factor':>17} {'CPU/vehicle (ms per sim s)':>28} "
-          f"{'msgs/sim s':>11} {'CPU per msg-equivalent (× baseline)':>36}")
-    for count in FLEET_SIZES:
-        seconds = SIMULATED_SECONDS[count]
-        factor, cpu_per_s, sent = await measure(count, seconds)
-        per_vehicle_ms = cpu_per_s / count * 1000.0
-        messages_per_s = sent / seconds
-        ratio = cpu_per_s * 1e6 / max(messages_per_s, 1.0) / baseline
-        print(f"{count:>8} {factor:>17.2f} {per_vehicle_ms:>28.1f} {messages_per_s:>11.0f} {ratio:>36.1f}")
+    print(f"{'state':>6} {'vehicles':>8} {'real-time factor':>17} {'CPU/vehicle (ms per sim s)':>27} "
+          f"{'msgs/sim s':>11} {'CPU per sim s (× baseline)':>27}")
+    for flying in (True, False):
+        for count in FLEET_SIZES:
+            seconds = SIMULATED_SECONDS[count]
+            factor, cpu_per_s, sent = await measure(count, seconds, flying)
+            per_vehicle_ms = cpu_per_s / count * 1000.0
+            ratio = cpu_per_s * 1e6 / baseline
+            print(f"{'flying' if flying else 'idle':>6} {count:>8} {factor:>17.2f} {per_vehicle_ms:>27.1f} "
+                  f"{sent / seconds:>11.0f} {ratio:>27.0f}")
 
 
 if __name__ == "__main__":

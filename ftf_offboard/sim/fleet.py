@@ -136,9 +136,17 @@ class Fleet:
                 self._outer_tick()
             next_outer = (clock.now_us // self._outer_us + 1) * self._outer_us
             steps = (min(next_outer, until_us) - clock.now_us) // step_us
+            if self._all_at_rest():
+                clock.now_us += steps * step_us
+                continue
             for _ in range(steps):
                 self._physics_step(dt_s)
                 clock.now_us += step_us
+
+    def _all_at_rest(self) -> bool:
+        """Every vehicle disarmed and on its ground: a physics step would change nothing (gravity
+        is met by the ground, rates are zeroed), so the steps are skipped."""
+        return not self.motors_on.any() and bool(self.dynamics.in_contact.all())
 
     def _physics_step(self, dt_s: float) -> None:
         dynamics, loop = self.dynamics, self.attitude_loop
