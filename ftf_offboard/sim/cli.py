@@ -11,6 +11,7 @@ import asyncio
 import signal
 
 from ftf_offboard.errors import UsageError
+from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
 from ftf_offboard.sim.swarm import Swarm, SwarmOptions
 
 
@@ -54,9 +55,7 @@ def _positions(text: str | None) -> list[list[float]] | None:
         raise UsageError(f"--initial-positions: expected 'x,y,z;x,y,z', got {text!r}") from error
 
 
-def _home(text: str | None) -> object:
-    from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
-
+def _home(text: str | None) -> GeodeticOrigin:
     if text is None:
         return PX4_SITL_HOME
     try:
@@ -97,7 +96,7 @@ def options_from_args(args: argparse.Namespace) -> SwarmOptions:
         count=args.count, host=args.host, target_base_port=args.target_base_port,
         single_target_port=args.single_target_port, bind_base_port=args.bind_base_port, gcs_port=args.gcs_port,
         system_id_base=args.sysid_base, initial_positions_enu=_positions(args.initial_positions),
-        home=_home(args.home),  # type: ignore[arg-type]
+        home=_home(args.home),
         speed=args.speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
         physics_rate_hz=args.physics_rate, disturbances=not args.no_disturbances,
         signing_key=_signing_key(args.signing_key), params=_params(args.param),

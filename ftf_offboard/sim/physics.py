@@ -21,7 +21,9 @@ from ftf_offboard.model import (
 )
 
 
-def thrust_force(thrust_normalized: np.ndarray, mass: float, g: float, hover_thrust: np.ndarray) -> np.ndarray:
+def thrust_force(
+    thrust_normalized: np.ndarray, mass: float | np.ndarray, g: float, hover_thrust: np.ndarray
+) -> np.ndarray:
     """Collective thrust force in N of normalized thrust 0..1: T = thrust·m·g / hover_thrust.
 
     The command is clipped to [0, 1] first, so full throttle gives m·g/hover_thrust.

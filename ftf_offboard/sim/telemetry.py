@@ -25,7 +25,7 @@ from ftf_offboard.frames import (
     geodetic_from_enu,
 )
 from ftf_offboard.mavlink.px4 import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR
-from ftf_offboard.sim.firmware import KIND_ATTITUDE, KIND_POSITION, KIND_RATES
+from ftf_offboard.sim.firmware import KIND_POSITION, KIND_RATES
 
 if TYPE_CHECKING:
     from ftf_offboard.sim.vehicle import Vehicle
