@@ -180,7 +180,7 @@ class Flight:
         target = now
         while not sequencer.finished:
             plan = sequencer.step(now)
-            setpoints = self._setpoints(plan, state, sequencer)
+            setpoints = self._setpoints(plan, state, sequencer, now)
             if setpoints is not None:
                 for row, vehicle in enumerate(plan.vehicles):
                     type_mask, thrust = state.autopilots[vehicle].attitude_target_thrust(float(setpoints.thrust[row]))
@@ -193,7 +193,7 @@ class Flight:
                             if t.role in (Role.COMMANDED, Role.LANDING, Role.WAITING)]
             now = await clock.wait_until(target, participants)
 
-    def _setpoints(self, plan: TickPlan, state: FleetState, sequencer: Sequencer) -> Setpoints | None:
+    def _setpoints(self, plan: TickPlan, state: FleetState, sequencer: Sequencer, now: float) -> Setpoints | None:
         vehicles = plan.vehicles
         if vehicles.size == 0:
             return None
@@ -202,7 +202,8 @@ class Flight:
         yaw = self._yaw(vehicles, plan, sequencer)
         if plan.formation is None or plan.leader is None:
             return idle_setpoints(vehicles.size, yaw, limits.thrust_min)
-        return compute_setpoints(state.positions_enu()[vehicles], state.velocities_enu()[vehicles],
+        positions = state.predicted_positions_enu(now, self.config.failsafe.telemetry_timeout_s)
+        return compute_setpoints(positions[vehicles], state.velocities_enu()[vehicles],
                                  plan.formation, plan.leader, yaw, limits)
 
     def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer) -> np.ndarray:

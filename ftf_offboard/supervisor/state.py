@@ -155,6 +155,17 @@ class FleetState:
         """``(n, 3)`` positions in the formation frame, ENU metres."""
         return frames.ned_to_enu(self.position_ned) + self.origin_enu
 
+    def predicted_positions_enu(self, now_s: float, horizon_s: float) -> np.ndarray:
+        """``(n, 3)`` positions carried forward to ``now_s`` at each vehicle's last velocity.
+
+        A sample older than the tick (a late or lost datagram) would otherwise freeze a
+        neighbour in place for the law while the formation moves on, and drag the others
+        towards where it was. The prediction is capped at ``horizon_s`` (the telemetry
+        timeout, after which the vehicle leaves the formation anyway).
+        """
+        age = np.clip(np.nan_to_num(now_s - self.sample_clock_s, posinf=0.0), 0.0, horizon_s)
+        return self.positions_enu() + self.velocities_enu() * age[:, None]
+
     def velocities_enu(self) -> np.ndarray:
         """``(n, 3)`` velocities, ENU m/s."""
         return frames.ned_to_enu(self.velocity_ned)

@@ -1,0 +1,159 @@
+"""Helpers of the end-to-end tests: the built-in simulator and ``ftf-offboard fly`` as child
+processes over real UDP on 127.0.0.1, a config written for the test's own ports, and readers for
+a run's logs. Every process is started through the ``children`` fixture, which stops it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import socket
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pymavlink import mavutil
+
+SECTION4 = Path(__file__).resolve().parents[1] / "ftf_offboard" / "data" / "section4.toml"
+INITIAL_POSITIONS = "-5,2,1;2,-4,0;1,3,0"
+"""The paper's (39), as the simulator's --initial-positions."""
+SUPERVISOR_SYSTEM_ID = 245
+WAIT_LIMIT_S = 200.0
+"""Guard against a hung child: how long a test waits for a log condition before failing."""
+
+
+def write_config(directory: Path, target_base_port: int, *, duration_s: float, leader_altitude_m: float = 5.0,
+                 vehicle_ports: list[int] | None = None) -> Path:
+    """The Section 4 config with vehicle i on udpin 127.0.0.1:(vehicle_ports[i] or base+i)."""
+    text = SECTION4.read_text()
+    ports = vehicle_ports or [target_base_port + i for i in range(3)]
+    for i, port in enumerate(ports):
+        text = text.replace(f"udpin://127.0.0.1:{14540 + i}", f"udpin://127.0.0.1:{port}")
+    text = text.replace("duration_s = 40.0", f"duration_s = {duration_s}")
+    text = text.replace("center = [0.0, 0.0, 5.0]", f"center = [0.0, 0.0, {leader_altitude_m}]")
+    assert "[origin]" in text, "the embedded config names the simulator's world origin"
+    path = directory / "flight.toml"
+    path.write_text(text)
+    return path
+
+
+def start_simulator(children: Any, target_base_port: int, bind_base_port: int) -> Any:
+    """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz; returns once it is bound."""
+    child = children.ftf_offboard(
+        "sim", "--count", "3", "--target-base-port", str(target_base_port), "--bind-base-port",
+        str(bind_base_port), f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02")
+    line = child.stdout.readline()
+    assert line.startswith("ready:"), (line, child.stderr.read() if child.poll() is not None else "")
+    return child
+
+
+def start_flight(children: Any, config: Path, run_dir: Path) -> Any:
+    """``ftf-offboard fly CONFIG --clock vehicle --out RUN_DIR --quiet`` as a child."""
+    return children.ftf_offboard("fly", str(config), "--clock", "vehicle", "--out", str(run_dir), "--quiet")
+
+
+def csv_rows(run_dir: Path) -> list[dict[str, str]]:
+    """The rows of controller.csv written so far (a partial last line is dropped)."""
+    path = run_dir / "controller.csv"
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]
+    return list(csv.DictReader(lines))
+
+
+def wait_for_rows(run_dir: Path, condition: Callable[[list[dict[str, str]]], bool], child: Any) -> list[dict[str, str]]:
+    """Poll controller.csv (flushed every second) until ``condition(rows)`` holds."""
+    deadline = time.monotonic() + WAIT_LIMIT_S
+    while time.monotonic() < deadline:
+        rows = csv_rows(run_dir)
+        if condition(rows):
+            return rows
+        assert child.poll() is None, f"flight ended early: {child.stderr.read()}"
+        time.sleep(0.2)
+    raise AssertionError("the flight never reached the awaited state")
+
+
+def formation_converged(rows: list[dict[str, str]], threshold_m: float = 0.05) -> bool:
+    """True once the last formation tick of every commanded vehicle has ‖e_i‖ < threshold."""
+    last: dict[str, float] = {}
+    for row in rows:
+        if row["phase"] == "formation" and row["role"] == "commanded" and row["ex_m"] != "nan":
+            last[row["vehicle"]] = sum(float(row[k]) ** 2 for k in ("ex_m", "ey_m", "ez_m")) ** 0.5
+    return len(last) == 3 and max(last.values()) < threshold_m
+
+
+def in_formation(rows: list[dict[str, str]]) -> bool:
+    return any(row["phase"] == "formation" for row in rows)
+
+
+def finish(child: Any) -> tuple[int, str]:
+    """Wait for the flight to end; its exit code and stderr."""
+    _, stderr = child.communicate(timeout=WAIT_LIMIT_S)
+    return child.returncode, stderr
+
+
+def run_summary(run_dir: Path) -> dict[str, Any]:
+    return json.loads((run_dir / "run.json").read_text())
+
+
+def tlog_messages(path: Path) -> list[Any]:
+    """Every message of a .tlog, read with pymavlink (the format MAVProxy writes)."""
+    log = mavutil.mavlink_connection(str(path))
+    messages = []
+    while (message := log.recv_match()) is not None:
+        messages.append(message)
+    return messages
+
+
+class LinkCutter:
+    """A UDP relay between one simulated vehicle and the supervisor that can be cut: link loss.
+
+    The vehicle sends to ``vehicle_side_port`` (its target port); the relay forwards to the
+    supervisor's ``supervisor_port`` from its own socket and carries the answers back.
+    """
+
+    def __init__(self, vehicle_side_port: int, supervisor_port: int) -> None:
+        self._vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._vehicle_side.bind(("127.0.0.1", vehicle_side_port))
+        self._supervisor_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._supervisor_side.bind(("127.0.0.1", 0))
+        self._supervisor = ("127.0.0.1", supervisor_port)
+        self._vehicle: tuple[str, int] | None = None
+        self._cut = threading.Event()
+        self._stop = threading.Event()
+        for sock in (self._vehicle_side, self._supervisor_side):
+            sock.settimeout(0.05)
+        self._threads = [threading.Thread(target=self._pump, args=(True,), daemon=True),
+                         threading.Thread(target=self._pump, args=(False,), daemon=True)]
+        for thread in self._threads:
+            thread.start()
+
+    def _pump(self, from_vehicle: bool) -> None:
+        source = self._vehicle_side if from_vehicle else self._supervisor_side
+        while not self._stop.is_set():
+            try:
+                data, address = source.recvfrom(65536)
+            except (socket.timeout, OSError):
+                continue
+            if self._cut.is_set():
+                continue
+            if from_vehicle:
+                self._vehicle = address
+                self._supervisor_side.sendto(data, self._supervisor)
+            elif self._vehicle is not None:
+                self._vehicle_side.sendto(data, self._vehicle)
+
+    def cut(self) -> None:
+        """Drop everything from now on, both ways."""
+        self._cut.set()
+
+    def close(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(1.0)
+        self._vehicle_side.close()
+        self._supervisor_side.close()

@@ -1,0 +1,42 @@
+"""End to end: ``ftf-offboard demo`` — the paper's Section 4 over real UDP, lockstep simulator.
+
+The formation error falls below 5 cm and the centroid tracks the leader; the convergence time
+agrees with the pure simulation's (same formation-start state, period, gains, limits) within
+20 %; every vehicle lands and disarms; the figures are written.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from e2e_flights import WAIT_LIMIT_S, run_summary
+
+from conftest import free_udp_port_block
+
+
+def test_demo_flies_section4_like_the_pure_simulation_and_lands(children, tmp_path: Path) -> None:
+    run_dir = tmp_path / "demo"
+    demo = children.ftf_offboard("demo", "--out", str(run_dir), "--duration", "14",
+                                 "--port-base", str(free_udp_port_block(6)))
+    stdout, stderr = demo.communicate(timeout=WAIT_LIMIT_S)
+    assert demo.returncode == 0, stderr[-2000:]
+    assert "pure sim" in stdout and "overall" in stdout
+
+    summary = run_summary(run_dir)
+    overall = summary["results"]["overall"]
+    assert overall["steady_state_error_m"] < 5e-2
+    assert overall["final_error_m"] < 5e-2
+    assert overall["centroid_error_steady_m"] < 5e-2
+
+    comparison = json.loads((run_dir / "demo.json").read_text())
+    flown = comparison["flight"]["overall"]["convergence_time_s@0.05m"]
+    reference = comparison["pure_simulation"]["overall"]["convergence_time_s@0.05m"]
+    assert flown is not None and reference is not None
+    assert abs(flown - reference) <= 0.2 * reference, (flown, reference)
+
+    for name, vehicle in summary["vehicles"].items():
+        assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)
+        assert vehicle["armed"] is False
+    for figure in ("fig2_trajectories.png", "fig3_positions.png", "formation_error.png"):
+        assert (run_dir / figure).stat().st_size > 0

@@ -1,0 +1,122 @@
+"""End to end over real UDP against the lockstep simulator: SIGINT mid-flight, link loss of one
+vehicle, and a vehicle whose mode another client changes. Outcomes only, no wall-clock checks.
+"""
+
+from __future__ import annotations
+
+import csv
+import signal
+from pathlib import Path
+
+from e2e_flights import (
+    SUPERVISOR_SYSTEM_ID,
+    LinkCutter,
+    finish,
+    formation_converged,
+    in_formation,
+    run_summary,
+    start_flight,
+    start_simulator,
+    tlog_messages,
+    wait_for_rows,
+    write_config,
+)
+from pymavlink import mavutil
+
+from conftest import free_udp_port_block
+from ftf_offboard.mavlink.px4 import Px4Mode
+
+
+def _formation_errors_after(rows: list[dict[str, str]], vehicle: str, after_s: float) -> list[float]:
+    return [sum(float(r[k]) ** 2 for k in ("ex_m", "ey_m", "ez_m")) ** 0.5 for r in rows
+            if r["vehicle"] == vehicle and r["phase"] == "formation" and r["role"] == "commanded"
+            and float(r["time_s"]) >= after_s and r["ex_m"] != "nan"]
+
+
+def test_sigint_mid_flight_lands_every_vehicle_and_leaves_complete_readable_logs(children, tmp_path: Path) -> None:
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3)
+    run_dir = tmp_path / "run"
+    flight = start_flight(children, write_config(tmp_path, base, duration_s=60.0, leader_altitude_m=2.0), run_dir)
+    wait_for_rows(run_dir, in_formation, flight)
+    flight.send_signal(signal.SIGINT)
+    code, stderr = finish(flight)
+    assert code == 130, stderr[-2000:]
+
+    summary = run_summary(run_dir)
+    assert summary["outcome"] == "SIGINT"
+    for name, vehicle in summary["vehicles"].items():
+        assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)
+    with (run_dir / "controller.csv").open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert rows[-1]["phase"] in ("land", "done")
+    for name in summary["vehicles"]:
+        messages = tlog_messages(run_dir / f"{name}.tlog")
+        heartbeats = [m for m in messages if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID]
+        assert heartbeats and not heartbeats[-1].base_mode & 128, name
+        sent = {m.get_type() for m in messages if m.get_srcSystem() == SUPERVISOR_SYSTEM_ID}
+        assert {"SET_ATTITUDE_TARGET", "COMMAND_LONG"} <= sent
+
+
+def test_link_loss_of_the_pinned_vehicle_leaves_the_others_in_formation_on_the_leader(children, tmp_path: Path) -> None:
+    base = free_udp_port_block(7)
+    supervisor_port_uav1 = base + 6
+    relay = LinkCutter(vehicle_side_port=base, supervisor_port=supervisor_port_uav1)
+    try:
+        start_simulator(children, base, base + 3)
+        run_dir = tmp_path / "run"
+        config = write_config(tmp_path, base, duration_s=18.0, leader_altitude_m=2.0,
+                              vehicle_ports=[supervisor_port_uav1, base + 1, base + 2])
+        flight = start_flight(children, config, run_dir)
+        rows = wait_for_rows(run_dir, formation_converged, flight)
+        cut_at = float(rows[-1]["time_s"])
+        relay.cut()
+        code, stderr = finish(flight)
+    finally:
+        relay.close()
+    assert code == 1, stderr[-2000:]   # a vehicle left the formation: not a clean flight
+
+    summary = run_summary(run_dir)
+    assert summary["vehicles"]["uav1"]["role"] == "lost"
+    assert any("uav2 pinned to the leader" in event for event in summary["events"])
+    for name in ("uav2", "uav3"):
+        assert summary["vehicles"][name]["role"] == "landed" and summary["vehicles"][name]["reason"] == "disarmed"
+    with (run_dir / "controller.csv").open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    lost_at = max(float(r["time_s"]) for r in rows if r["vehicle"] == "uav1" and r["role"] == "commanded")
+    assert lost_at >= cut_at
+    for name in ("uav2", "uav3"):
+        errors = _formation_errors_after(rows, name, lost_at + 3.0)
+        assert errors and max(errors) < 5e-2, (name, max(errors) if errors else None)
+
+
+def test_a_vehicle_whose_mode_another_client_changes_is_never_commanded_again(children, tmp_path: Path) -> None:
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3)
+    run_dir = tmp_path / "run"
+    flight = start_flight(children, write_config(tmp_path, base, duration_s=10.0, leader_altitude_m=2.0), run_dir)
+    wait_for_rows(run_dir, in_formation, flight)
+    hold = Px4Mode.AUTO_LOITER
+    pilot3 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{base + 3 + 2}", source_system=200)
+    pilot2 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{base + 3 + 1}", source_system=201)
+    try:
+        pilot3.mav.set_mode_send(3, 1, hold.custom_mode)                                   # SET_MODE (#11)
+        pilot2.mav.command_long_send(2, 1, 176, 0, 1, hold.main_mode, hold.sub_mode, 0, 0, 0, 0)  # DO_SET_MODE
+        code, stderr = finish(flight)
+    finally:
+        pilot3.close()
+        pilot2.close()
+    assert code == 1, stderr[-2000:]
+
+    summary = run_summary(run_dir)
+    assert summary["vehicles"]["uav1"]["role"] == "landed"
+    for name in ("uav2", "uav3"):
+        assert summary["vehicles"][name]["role"] == "pilot", summary["vehicles"][name]
+        messages = tlog_messages(run_dir / f"{name}.tlog")
+        changed = next(k for k, m in enumerate(messages)
+                       if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID
+                       and m.custom_mode == hold.custom_mode and m.base_mode & 128)   # armed: not the boot mode
+        ours_after = [m.get_type() for m in messages[changed:] if m.get_srcSystem() == SUPERVISOR_SYSTEM_ID]
+        assert ours_after == [], (name, ours_after[:5])
+        assert any(m.get_srcSystem() == SUPERVISOR_SYSTEM_ID and m.get_type() == "SET_ATTITUDE_TARGET"
+                   for m in messages[:changed])
