@@ -8,6 +8,7 @@ about the paper's scenario except the default values of Table 1 and :func:`paper
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -39,8 +40,19 @@ class QuadrotorParams:
                 raise ValueError(f"QuadrotorParams: {name} must be > 0")
 
     def effectiveness(self) -> np.ndarray:
-        """(l/J_1, l/J_2, c/J_3): angular acceleration per unit torque command, ``(n|1, 3)``."""
+        """(l/J_1, l/J_2, c/J_3): angular acceleration per unit torque command, ``(3,)`` or
+        ``(n, 3)``. Computed once; do not modify the returned array."""
+        return self._effectiveness
+
+    @cached_property
+    def _effectiveness(self) -> np.ndarray:
+        """Cache of :meth:`effectiveness`."""
         return control_effectiveness(self.inertia, self.arm_length, self.yaw_coefficient)
+
+    @cached_property
+    def inertia_array(self) -> np.ndarray:
+        """``inertia`` as a float array, ``(3,)`` or ``(n, 3)`` kg·m² (computed once)."""
+        return np.asarray(self.inertia, dtype=float)
 
 
 def paper_disturbance(t: float) -> np.ndarray:
@@ -65,16 +77,16 @@ def position_acceleration(thrust: ArrayLike, euler: ArrayLike, mass: ArrayLike,
     ``(n,)``.
     """
     angles = np.asarray(euler, dtype=float)
-    roll, pitch, yaw = angles[..., 0], angles[..., 1], angles[..., 2]
+    sines, cosines = np.sin(angles), np.cos(angles)
+    sin_roll, sin_pitch, sin_yaw = sines[..., 0], sines[..., 1], sines[..., 2]
+    cos_roll, cos_pitch, cos_yaw = cosines[..., 0], cosines[..., 1], cosines[..., 2]
     specific = np.asarray(thrust, dtype=float) / np.asarray(mass, dtype=float)
-    cos_roll, sin_roll = np.cos(roll), np.sin(roll)
-    cos_pitch, sin_pitch = np.cos(pitch), np.sin(pitch)
-    cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
-    return np.stack([
-        specific * (cos_roll * sin_pitch * cos_yaw + sin_roll * sin_yaw),
-        specific * (cos_roll * sin_pitch * sin_yaw - sin_roll * cos_yaw),
-        specific * cos_roll * cos_pitch - g,
-    ], axis=-1)
+    acceleration = np.empty(angles.shape)
+    tilt_part = cos_roll * sin_pitch
+    acceleration[..., 0] = specific * (tilt_part * cos_yaw + sin_roll * sin_yaw)
+    acceleration[..., 1] = specific * (tilt_part * sin_yaw - sin_roll * cos_yaw)
+    acceleration[..., 2] = specific * cos_roll * cos_pitch - g
+    return acceleration
 
 
 def angular_acceleration(tau: ArrayLike, disturbance: ArrayLike,
@@ -82,9 +94,8 @@ def angular_acceleration(tau: ArrayLike, disturbance: ArrayLike,
     """Euler-angle accelerations (3), ``(n, 3)`` rad/s²: ((lτ_1 + d_1)/J_1, (lτ_2 + d_2)/J_2,
     (cτ_3 + d_3)/J_3). ``tau`` ``(n, 3)`` torque commands; ``disturbance`` N·m ``(3,)`` (the
     same on every vehicle) or ``(n, 3)``."""
-    inertia = np.atleast_2d(np.asarray(params.inertia, dtype=float))
     return (params.effectiveness() * np.asarray(tau, dtype=float)
-            + np.asarray(disturbance, dtype=float) / inertia)
+            + np.asarray(disturbance, dtype=float) / params.inertia_array)
 
 
 @dataclass

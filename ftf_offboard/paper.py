@@ -135,7 +135,7 @@ def run_paper(setup: PaperSetup = PaperSetup(),
         observer=np.repeat([True, False], n), disturbance=paper_disturbance,
         attitude_gains=setup.attitude, observer_gains=setup.observer, yaw=setup.yaw_rad,
         scheme=setup.scheme, differentiator_tc_s=setup.differentiator_tc_s,
-        progress=lambda fraction: say(f"  closed loop {fraction:4.0%}"))
+        record_every=2, progress=lambda fraction: say(f"  closed loop {fraction:4.0%}"))
     say(f"Figure 7 sweep: {len(setup.sweep_initial_sums_m)} values of X(0), schemes "
         f"{', '.join(setup.sweep_schemes)}")
     sweep = convergence_sweep(

@@ -35,6 +35,9 @@ from ftf_offboard.laws import (
 from ftf_offboard.metrics import formation_error_norms
 from ftf_offboard.model import QuadrotorParams, QuadState, paper_disturbance, semi_implicit_euler_step
 
+DIVERGENCE_CHECK_STEPS = 50
+"""The state is checked for non-finite values every this-many steps (the run then stops)."""
+
 Disturbance = Callable[[float], np.ndarray]
 """Disturbance torque d(t) of (3): ``t`` s → ``(3,)`` (every vehicle) or ``(n, 3)`` N·m."""
 
@@ -57,7 +60,8 @@ class ClosedLoopResult:
     ``mu_limited`` after (what (23) received), m/s²; ``thrust`` ``(K, n)`` N;
     ``attitude_desired`` ``(K, n, 3)`` rad; ``disturbance_true`` and ``disturbance_estimate``
     ``(K, n, 3)``: d/J and the observer's d̂', rad/s² (the estimate is zero without observer).
-    ``diverged_at_s``: time at which a state stopped being finite (the run stops), else None.
+    ``diverged_at_s``: time (within :data:`DIVERGENCE_CHECK_STEPS` steps) at which the state
+    stopped being finite (the run stops there), else None.
     """
 
     times: np.ndarray
@@ -102,11 +106,10 @@ class _Recorder:
             "positions", "velocities", "euler", "rates", "mu", "mu_limited", "attitude_desired",
             "disturbance_true", "disturbance_estimate")}
         self.thrust = np.empty((samples, n))
-        self.error_norms = np.empty((samples, n))
         self.leader_positions = np.empty((samples, 3))
 
     def record(self, t: float, state: QuadState, leader_position: np.ndarray,
-               error_norms: np.ndarray, thrust: np.ndarray, **vectors: np.ndarray) -> None:
+               thrust: np.ndarray, **vectors: np.ndarray) -> None:
         """Store one sample."""
         k = self.count
         self.times[k] = t
@@ -114,15 +117,16 @@ class _Recorder:
                             ("euler", state.euler), ("rates", state.rates), *vectors.items()):
             self.vectors[name][k] = value
         self.thrust[k] = thrust
-        self.error_norms[k] = error_norms
         self.leader_positions[k] = leader_position
         self.count += 1
 
-    def result(self, diverged_at_s: float | None) -> ClosedLoopResult:
-        """The recorded samples as a :class:`ClosedLoopResult`."""
+    def result(self, offsets: np.ndarray, diverged_at_s: float | None) -> ClosedLoopResult:
+        """The recorded samples as a :class:`ClosedLoopResult`, error norms computed here."""
         k = self.count
+        positions = self.vectors["positions"][:k]
+        error_norms = formation_error_norms(positions, offsets, self.leader_positions[:k])
         return ClosedLoopResult(
-            times=self.times[:k], error_norms=self.error_norms[:k], thrust=self.thrust[:k],
+            times=self.times[:k], error_norms=error_norms, thrust=self.thrust[:k],
             leader_positions=self.leader_positions[:k], diverged_at_s=diverged_at_s,
             **{name: value[:k] for name, value in self.vectors.items()})
 
@@ -230,12 +234,11 @@ def simulate_closed_loop(
                               params.inertia, params.arm_length, params.yaw_coefficient)
         if k % int(record_every) == 0 or k == steps:
             recorder.record(
-                t, state, leader_position,
-                formation_error_norms(state.positions, offsets_array, leader_position), thrust,
-                mu=mu, mu_limited=mu_limited, attitude_desired=attitude_desired,
+                t, state, leader_position, thrust, mu=mu, mu_limited=mu_limited, attitude_desired=attitude_desired,
                 disturbance_true=torque_disturbance / inertia,
                 disturbance_estimate=disturbance_estimate)
-        if not (np.isfinite(state.positions).all() and np.isfinite(state.rates).all()):
+        if k % DIVERGENCE_CHECK_STEPS == 0 and not (np.isfinite(state.positions).all()
+                                                    and np.isfinite(state.rates).all()):
             diverged_at_s = t
             break
         if k == steps:
@@ -248,4 +251,4 @@ def simulate_closed_loop(
         state = semi_implicit_euler_step(state, thrust, tau, torque_disturbance, params, dt)
         if progress is not None and k + 1 in progress_marks:
             progress((k + 1) / steps)
-    return recorder.result(diverged_at_s)
+    return recorder.result(offsets_array, diverged_at_s)

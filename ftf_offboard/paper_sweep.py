@@ -37,11 +37,13 @@ def scaled_initial_positions(base_positions: ArrayLike, leader_position: ArrayLi
 
 def simulate_double_integrators(initial_positions: ArrayLike, graph: Graph, offsets: ArrayLike,
                                 trajectory: Leader, gains: ConsensusGains, scheme: str,
-                                duration_s: float, dt_s: float
+                                duration_s: float, dt_s: float, settled_m: float = 0.0
                                 ) -> tuple[np.ndarray, np.ndarray]:
     """p̈_i = μ_i of (10), from rest, semi-implicit Euler with step ``dt_s`` s.
 
-    Returns ``(times (K,), error_norms (K, n))`` with ‖e_i‖ of (11) in m.
+    Stops early once every ‖e_i‖ is below ``settled_m`` (> 0 to use it): with no disturbance
+    the error of (10) only decays from there. Returns ``(times (K,), error_norms (K, n))``
+    with ‖e_i‖ of (11) in m, K ≤ duration/dt + 1.
     """
     check_scheme(scheme)
     if not (dt_s > 0.0 and duration_s > 0.0):
@@ -55,11 +57,17 @@ def simulate_double_integrators(initial_positions: ArrayLike, graph: Graph, offs
     for k, t in enumerate(times):
         leader_position, leader_velocity, leader_acceleration = trajectory.sample(float(t))
         norms[k] = formation_error_norms(positions, offsets_array, leader_position)
+        if norms[k].max() < settled_m:
+            return times[:k + 1], norms[:k + 1]
         mu = consensus_acceleration(positions, velocities, graph, offsets_array, leader_position,
                                     leader_velocity, leader_acceleration, gains, scheme)
         velocities = velocities + dt_s * mu
         positions = positions + dt_s * velocities
     return times, norms
+
+
+SETTLED_FRACTION = 0.01
+"""A sweep run stops once every error is below this fraction of the threshold (two decades)."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +85,8 @@ def convergence_sweep(base_positions: ArrayLike, graph: Graph, offsets: ArrayLik
                       progress: Callable[[str], None] | None = None) -> list[SweepRow]:
     """Figure 7's table: for each X(0) in ``initial_sums`` (m) and each scheme, the first time
     after which max_i ‖e_i‖ stays below ``threshold_m`` (on double integrators, from rest, with
-    initial positions along the directions of ``base_positions`` from p_d(0))."""
+    initial positions along the directions of ``base_positions`` from p_d(0)). Each run stops
+    once all its errors are below ``SETTLED_FRACTION·threshold_m``."""
     leader_start = trajectory.sample(0.0)[0]
     count = len(initial_sums)
     positions = np.concatenate([scaled_initial_positions(base_positions, leader_start, total)
@@ -89,7 +98,8 @@ def convergence_sweep(base_positions: ArrayLike, graph: Graph, offsets: ArrayLik
         if progress is not None:
             progress(scheme)
         times, norms = simulate_double_integrators(positions, union, union_offsets, trajectory,
-                                                   gains, scheme, duration_s, dt_s)
+                                                   gains, scheme, duration_s, dt_s,
+                                                   settled_m=threshold_m * SETTLED_FRACTION)
         worst = norms.reshape(len(times), count, graph.n).max(axis=2)
         times_by_scheme[scheme] = [convergence_time(times, worst[:, c], threshold_m)
                                    for c in range(count)]

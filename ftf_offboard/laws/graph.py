@@ -52,8 +52,8 @@ class Graph:
                             ("weights", weights), ("pins", pins)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
-        flat = np.concatenate([edges_i, edges_j])
-        object.__setattr__(self, "_scatter_index", flat)
+        object.__setattr__(self, "_scatter_index", np.concatenate([edges_i, edges_j]))
+        object.__setattr__(self, "_flat_index_by_columns", {})
 
     @property
     def n(self) -> int:
@@ -146,9 +146,12 @@ class Graph:
         odd, edge (i, j) adds ``a_ij·f`` to vehicle i and ``−a_ij·f`` to vehicle j. Returns
         ``(n, 3)``; O(E), one ``bincount``.
         """
-        weighted = edge_values * self.weights[:, None]
         columns = edge_values.shape[1]
-        flat_index = (self._scatter_index[:, None] * columns + np.arange(columns)).reshape(-1)
+        flat_index = self._flat_index_by_columns.get(columns)
+        if flat_index is None:
+            flat_index = (self._scatter_index[:, None] * columns + np.arange(columns)).reshape(-1)
+            self._flat_index_by_columns[columns] = flat_index
+        weighted = edge_values * self.weights[:, None]
         contributions = np.concatenate([weighted, -weighted]).reshape(-1)
         totals = np.bincount(flat_index, weights=contributions, minlength=self.n * columns)
         return totals.reshape(self.n, columns)

@@ -14,7 +14,8 @@ def sig(x: ArrayLike, a: ArrayLike) -> np.ndarray:
     are masked out of the power: that is the definition (``0^a`` is never evaluated, so
     ``a ≤ 0`` is safe there) and 3.6× faster in numpy than raising zeros to a fractional power;
     without zeros the plain power is used, which avoids the mask's fixed cost on small arrays.
-    A scalar ``a == 1`` returns a float copy of ``x``. The input is never modified.
+    A scalar ``a == 1`` returns a float copy of ``x``; ``a == 0.5`` uses ``sqrt``. The input is
+    never modified.
     """
     values = np.asarray(x, dtype=float)
     if values.ndim == 0:
@@ -27,7 +28,10 @@ def sig(x: ArrayLike, a: ArrayLike) -> np.ndarray:
         exponent.ndim <= values.ndim and values.shape[values.ndim - exponent.ndim:]
         == exponent.shape)
     if fits_in_place and np.count_nonzero(magnitude) == magnitude.size:
-        result = np.power(magnitude, exponent, out=magnitude)
+        if exponent.ndim == 0 and exponent == 0.5:
+            result = np.sqrt(magnitude, out=magnitude)
+        else:
+            result = np.power(magnitude, exponent, out=magnitude)
     else:
         result = np.zeros(np.broadcast_shapes(values.shape, exponent.shape))
         np.power(magnitude, exponent, out=result, where=magnitude > 0.0)

@@ -82,19 +82,18 @@ def thrust_attitude(mu: ArrayLike, yaw: ArrayLike, mass: ArrayLike,
 
     ``atan2`` equals the paper's arctan wherever μ_z + g > 0 (which :func:`limit_acceleration`
     guarantees) and stays the exact inverse of (2) elsewhere. The arcsin argument is clipped to
-    [−1, 1] against rounding; at T_d = 0 the attitude is level. ``mass`` kg, scalar or ``(n,)``.
+    [−1, 1] against rounding; at T_d = 0 (free fall, |lateral| ≤ T_d/m) the attitude is level. ``mass`` kg, scalar or ``(n,)``.
     """
     acceleration = np.asarray(mu, dtype=float)
     heading = np.asarray(yaw, dtype=float)
     sin_yaw, cos_yaw = np.sin(heading), np.cos(heading)
+    east, north = acceleration[..., 0], acceleration[..., 1]
     vertical = acceleration[..., 2] + g
-    specific_thrust = np.sqrt(acceleration[..., 0] ** 2 + acceleration[..., 1] ** 2
-                              + vertical ** 2)
-    lateral = acceleration[..., 0] * sin_yaw - acceleration[..., 1] * cos_yaw
-    forward = acceleration[..., 0] * cos_yaw + acceleration[..., 1] * sin_yaw
-    ratio = np.divide(lateral, specific_thrust, out=np.zeros_like(specific_thrust),
-                      where=specific_thrust > 0.0)
-    roll = np.arcsin(np.clip(ratio, -1.0, 1.0))
+    specific_thrust = np.sqrt(east * east + north * north + vertical * vertical)
+    lateral = east * sin_yaw - north * cos_yaw
+    forward = east * cos_yaw + north * sin_yaw
+    ratio = lateral / np.maximum(specific_thrust, np.finfo(float).tiny)
+    roll = np.arcsin(np.minimum(np.maximum(ratio, -1.0), 1.0))
     pitch = np.arctan2(forward, vertical)
     return np.asarray(mass, dtype=float) * specific_thrust, roll, pitch
 
