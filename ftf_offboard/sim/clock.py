@@ -60,7 +60,7 @@ class SimClock:
         If that is more than :data:`MAX_CATCH_UP_US` ahead, the clock slips: the target is
         capped and the anchor moved, so an overloaded machine runs slower, never in bursts.
         """
-        elapsed_us = int((self._wall() - self._anchor_wall_s) * self.speed * MICROSECONDS_PER_SECOND)
+        elapsed_us = round((self._wall() - self._anchor_wall_s) * self.speed * MICROSECONDS_PER_SECOND)
         target = self._anchor_sim_us + elapsed_us
         if target - self.now_us > MAX_CATCH_UP_US:
             target = self.now_us + MAX_CATCH_UP_US

@@ -62,7 +62,7 @@ def _int(name: str, default: int, minimum: int, maximum: int, description: str) 
     return ParamSpec(name, PARAM_TYPE_INT32, float(default), float(minimum), float(maximum), description)
 
 
-PARAM_SPECS: tuple[ParamSpec, ...] = (
+_SPECS: tuple[ParamSpec, ...] = (
     _real("COM_DISARM_LAND", 2.0, -1.0, 20.0, "auto-disarm this many s after landing (≤ 0: off)"),
     _real("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "auto-disarm this many s after arming without takeoff (≤ 0: off)"),
     _real("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "offboard setpoints older than this (s) are lost"),
@@ -98,6 +98,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _real("SIM_TAU_MAX", 2.0, 0.01, 100.0, "limit on each control input τ of (3), N (τ3: N·m/c)"),
     _int("SYS_AUTOSTART", 10040, 0, 9999999, "airframe id reported (10040: PX4's sihsim_quadx)"),
 )
+
+PARAM_SPECS: tuple[ParamSpec, ...] = tuple(sorted(_SPECS, key=lambda spec: spec.name))
 """Every parameter, in index order (alphabetical, as PX4 lists them)."""
 
 SPECS_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in PARAM_SPECS}
