@@ -184,3 +184,44 @@ def test_message_interval_timesync_ping_and_mission_list() -> None:
         client.mav.mission_request_list_send(1, 1, 0)
         assert client.wait("MISSION_COUNT", 3.0).count == 0
         client.close()
+
+
+def _lockstep_climb() -> list[tuple[int, float, float, float]]:
+    # Without disturbances the flight depends only on the setpoints, not on when (in simulated
+    # time) the stream happened to start after boot.
+    with running_swarm(lockstep=True, disturbances=False) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        start_offboard(client)
+        track = []
+        for period in range(60):
+            thrust = 0.62 if period < 40 else 0.5
+            message = fly_for(client, 0.02, lambda: client.send_attitude(roll=0.05, thrust=thrust))
+            track.append((message.time_boot_ms, message.x, message.y, message.z))
+        client.close()
+        start_ms = track[0][0]
+        return [(t - start_ms, x, y, z) for t, x, y, z in track]
+
+
+def test_lockstep_runs_are_identical_whatever_the_timing() -> None:
+    first = _lockstep_climb()
+    second = _lockstep_climb()
+    assert [t for t, *_ in first] == [t for t, *_ in second]
+    assert [t2 - t1 for (t1, *_), (t2, *_) in zip(first, first[1:])] == [20] * (len(first) - 1)
+    assert first == second
+    assert first[-1][3] < -0.5
+
+
+def test_lockstep_holds_time_while_a_streaming_client_is_briefly_silent() -> None:
+    import time
+
+    with running_swarm(lockstep=True) as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        start_offboard(client)
+        before = fly_for(client, 0.1, lambda: client.send_attitude(thrust=0.5))
+        time.sleep(0.15)
+        after = fly_for(client, 0.02, lambda: client.send_attitude(thrust=0.5))
+        assert after.time_boot_ms - before.time_boot_ms == 20
+        assert client.heartbeat().custom_mode == OFFBOARD
+        client.close()
