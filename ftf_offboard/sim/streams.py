@@ -1,7 +1,8 @@
 """Telemetry scheduling: which periodic message of one link falls due when, in simulated time.
 
 Due times are whole multiples of each message's interval (µs since boot), so a 20 ms stream
-falls due exactly once in each 20 ms lockstep period. A heap keeps the cost proportional to the
+falls due exactly once in each 20 ms lockstep period; a stream (re)started falls due at once
+(at the first multiple not before now): every message is sent at boot, as PX4 does. A heap keeps the cost proportional to the
 messages sent, not to vehicles × streams.
 """
 
@@ -77,7 +78,8 @@ class StreamSchedule:
         generation = self._generation.get(msg_id, 0) + 1
         self._generation[msg_id] = generation
         self._intervals_us[msg_id] = interval_us
-        heapq.heappush(self._heap, ((now_us // interval_us + 1) * interval_us, msg_id, generation))
+        first_due = -(-now_us // interval_us) * interval_us
+        heapq.heappush(self._heap, (first_due, msg_id, generation))
 
     def set_interval(self, msg_id: int, interval_us: int, now_us: int) -> bool:
         """SET_MESSAGE_INTERVAL semantics: −1 stops, 0 restores the default, > 0 is the interval.

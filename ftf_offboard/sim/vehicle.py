@@ -47,6 +47,13 @@ _POS_IGNORE_VELOCITY = (8, 16, 32)
 _POS_IGNORE_ACCELERATION = (64, 128, 256)
 _POS_FORCE_SET = 512
 _POS_IGNORE_YAW = 1024
+_FTP_HEADER_BYTES = 12
+_FTP_OPCODE_OPEN_FILE_RO = 4
+_FTP_OPCODE_NAK = 129
+_FTP_ERROR_UNKNOWN_COMMAND = 7
+_FTP_ERROR_FILE_NOT_FOUND = 10
+"""MAVLink FTP: no file system here; every request is refused at once with a NAK, so clients
+(MAVProxy's parameter download, QGroundControl's metadata) fall back without waiting."""
 
 
 @dataclass
@@ -390,6 +397,27 @@ class Vehicle:
             addr,
         )
 
+    def _file_transfer(self, link: Link, message: Any, addr: Address) -> None:
+        request = bytes(message.payload)
+        if len(request) < _FTP_HEADER_BYTES:
+            self.counters.invalid += 1
+            return
+        sequence = int.from_bytes(request[0:2], "little")
+        reply = bytearray(251)
+        reply[0:2] = ((sequence + 1) % 65536).to_bytes(2, "little")
+        reply[2] = request[2]
+        reply[3] = _FTP_OPCODE_NAK
+        reply[4] = 1
+        reply[5] = request[3]
+        reply[_FTP_HEADER_BYTES] = _FTP_ERROR_FILE_NOT_FOUND if request[3] == _FTP_OPCODE_OPEN_FILE_RO else (
+            _FTP_ERROR_UNKNOWN_COMMAND)
+        link.endpoint.send(
+            mavlink.MAVLink_file_transfer_protocol_message(
+                0, message.get_srcSystem(), message.get_srcComponent(), list(reply)
+            ),
+            addr,
+        )
+
     def _mission_request_list(self, link: Link, message: Any, addr: Address) -> None:
         link.endpoint.send(
             mavlink.MAVLink_mission_count_message(
@@ -418,5 +446,6 @@ _HANDLERS: dict[int, _Handler] = {
     mavlink.MAVLINK_MSG_ID_TIMESYNC: _Handler(Vehicle._timesync),
     mavlink.MAVLINK_MSG_ID_PING: _Handler(Vehicle._ping, broadcast_ok=True),
     mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _Handler(Vehicle._mission_request_list),
+    mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _Handler(Vehicle._file_transfer),
 }
 """Messages the vehicle acts on; everything else is counted as not handled."""
