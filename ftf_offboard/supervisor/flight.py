@@ -26,6 +26,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from ftf_offboard.config import FlightConfig
+from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import ActuatorLimits
 from ftf_offboard.metrics import convergence_time
 from ftf_offboard.supervisor.autopilot import autopilot_named
@@ -125,6 +126,10 @@ class Flight:
             thrust_min=np.array([v.min_thrust for v in vehicles]),
             thrust_max=np.array([v.max_thrust for v in vehicles]),
         )
+        try:
+            self.autopilots = [autopilot_named(v.autopilot) for v in vehicles]
+        except ValueError as error:
+            raise UsageError(f"{config.source}: vehicles: {error}; the supervisor flies px4 for now") from None
         self._interrupts = 0
         self._history = _ErrorHistory(len(vehicles))
         self._events_shown = 0
@@ -133,8 +138,7 @@ class Flight:
         """Fly, land, close the logs; always returns (errors become a failed result)."""
         config = self.config
         clock: Clock = VehicleClock(len(config.vehicles)) if self.clock_kind == "vehicle" else WallClock()
-        autopilots = [autopilot_named(v.autopilot) for v in config.vehicles]
-        state = FleetState(autopilots, clock, config.origin, [v.origin_enu_m for v in config.vehicles])
+        state = FleetState(self.autopilots, clock, config.origin, [v.origin_enu_m for v in config.vehicles])
         links: Links | None = None
         sequencer: Sequencer | None = None
         interrupted = False
@@ -178,20 +182,32 @@ class Flight:
         period = sequencer.period_s
         now = clock.now()
         target = now
+        internal_error: Exception | None = None
         while not sequencer.finished:
-            plan = sequencer.step(now)
-            setpoints = self._setpoints(plan, state, sequencer, now)
-            if setpoints is not None:
-                for row, vehicle in enumerate(plan.vehicles):
-                    type_mask, thrust = state.autopilots[vehicle].attitude_target_thrust(float(setpoints.thrust[row]))
-                    links.send_attitude_target(int(vehicle), now, type_mask, setpoints.quaternion_ned[row], thrust)
-            self._record(now, plan, setpoints, state, sequencer)
+            try:
+                self._tick(now, state, links, sequencer)
+            except Exception as error:  # noqa: BLE001 - land first, then report it
+                if internal_error is not None:
+                    raise
+                internal_error = error
+                self.status.message(f"internal error, landing: {type(error).__name__}: {error}")
+                sequencer.abort(f"internal error: {type(error).__name__}: {error}", now)
             target += period
             if target <= now:
                 target = now + period
             participants = [i for i, t in enumerate(sequencer.tracks)
                             if t.role in (Role.COMMANDED, Role.LANDING, Role.WAITING)]
             now = await clock.wait_until(target, participants)
+
+    def _tick(self, now: float, state: FleetState, links: Links, sequencer: Sequencer) -> None:
+        """One control tick: sequence, setpoints for every commanded vehicle, send, record."""
+        plan = sequencer.step(now)
+        setpoints = self._setpoints(plan, state, sequencer, now)
+        if setpoints is not None:
+            for row, vehicle in enumerate(plan.vehicles):
+                type_mask, thrust = state.autopilots[vehicle].attitude_target_thrust(float(setpoints.thrust[row]))
+                links.send_attitude_target(int(vehicle), now, type_mask, setpoints.quaternion_ned[row], thrust)
+        self._record(now, plan, setpoints, state, sequencer)
 
     def _setpoints(self, plan: TickPlan, state: FleetState, sequencer: Sequencer, now: float) -> Setpoints | None:
         vehicles = plan.vehicles

@@ -235,6 +235,10 @@ class Sequencer:
                 elif track.seen_land and mode.mode is not FlightMode.LAND:
                     self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing", now_s)
 
+    def abort(self, reason: str, now_s: float) -> None:
+        """A failure outside the sequence (e.g. an error in the tick): land what we command."""
+        self._fail(reason, now_s)
+
     def _fail(self, reason: str, now_s: float) -> None:
         self.record.failure = reason
         self.request_stop(f"failure: {reason}")
