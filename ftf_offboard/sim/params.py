@@ -129,7 +129,10 @@ def validate_overrides(overrides: Mapping[str, float]) -> dict[str, float]:
         spec = SPECS_BY_NAME.get(name)
         if spec is None:
             raise UsageError(f"unknown parameter {name!r} (known: {', '.join(SPECS_BY_NAME)})")
-        number = float(value)
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise UsageError(f"parameter {name}={value!r} is not a number") from None
         if not (spec.minimum <= number <= spec.maximum):
             raise UsageError(f"parameter {name}={value} outside [{spec.minimum:g}, {spec.maximum:g}]")
         checked[name] = round(number) if spec.param_type == PARAM_TYPE_INT32 else number

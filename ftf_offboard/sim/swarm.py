@@ -29,7 +29,7 @@ from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
 from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
 from ftf_offboard.sim.clock import MICROSECONDS_PER_SECOND, LockstepGate, SimClock
-from ftf_offboard.sim.fleet import Fleet
+from ftf_offboard.sim.fleet import OUTER_RATE_HZ, Fleet
 from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS, validate_overrides
 from ftf_offboard.sim.streams import GCS_RATES_HZ, ONBOARD_RATES_HZ, StreamSchedule
 from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
@@ -107,6 +107,9 @@ class SwarmOptions:
         if self.physics_rate_hz < 500 or MICROSECONDS_PER_SECOND % self.physics_rate_hz:
             raise UsageError(f"physics rate must be ≥ 500 Hz and divide 1000000, got {self.physics_rate_hz}")
         step_us = MICROSECONDS_PER_SECOND // self.physics_rate_hz
+        if (MICROSECONDS_PER_SECOND // OUTER_RATE_HZ) % step_us:
+            raise UsageError(f"physics rate {self.physics_rate_hz} Hz: its step must divide the "
+                             f"{1000 // OUTER_RATE_HZ} ms outer-loop period")
         period_us = round(self.lockstep_period_s * MICROSECONDS_PER_SECOND)
         if period_us <= 0 or period_us % step_us or abs(period_us - self.lockstep_period_s * 1e6) > 0.5:
             raise UsageError(f"lockstep period {self.lockstep_period_s} s must be a positive multiple of the "
