@@ -33,6 +33,8 @@ DEFAULT_THRESHOLD_M = 0.05
 """Formation error ‖e_i‖ below which a vehicle counts as converged, metres."""
 DEFAULT_HORIZON_S = 60.0
 """Length of the measurement run, seconds."""
+MAX_HORIZON_S = 3600.0
+"""Longest measurement run ``--horizon`` accepts, seconds."""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -54,9 +56,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate ``args.config`` (UsageError on the first problem) and print the report."""
-    for option, value in (("--threshold", args.threshold), ("--horizon", args.horizon)):
-        if not (math.isfinite(value) and value > 0.0):
-            raise UsageError(f"{option}: expected a number > 0, got {value:g}")
+    if not (math.isfinite(args.threshold) and args.threshold > 0.0):
+        raise UsageError(f"--threshold: expected a number > 0, got {args.threshold:g}")
+    if not (math.isfinite(args.horizon) and 0.0 < args.horizon <= MAX_HORIZON_S):
+        raise UsageError(f"--horizon: expected a number in (0, {MAX_HORIZON_S:g}], got {args.horizon:g}")
     config = load_config(args.config, probe_ports=not args.offline)
     probed = "not checked (--offline)" if args.offline else "udpin ports free, serial devices present"
     for line in report_lines(config, threshold_m=args.threshold, horizon_s=args.horizon):

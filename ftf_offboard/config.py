@@ -68,6 +68,10 @@ TOP_LEVEL_TABLES = (
     "mission", "origin", "vehicles", "formation", "leader", "control", "safety", "failsafe", "mqtt",
 )
 
+MAX_DURATION_S = 86_400.0
+"""Longest flight or leader duration accepted, seconds (one day: a typo, not a mission)."""
+DURATION_RANGE = Range(0.0, MAX_DURATION_S, low_open=True)
+
 MIN_CONTROL_RATE_HZ = 2.0
 """PX4 leaves OFFBOARD when setpoints arrive slower than 2 Hz (COM_OF_LOSS_T proof of life)."""
 
@@ -247,7 +251,7 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     root.expect_only(TOP_LEVEL_TABLES)
     mission = root.table("mission")
     takeoff_altitude_m = mission.number("takeoff_altitude_m", DEFAULT_TAKEOFF_ALTITUDE_M, POSITIVE)
-    mission_duration_s = mission.optional_number("duration_s", POSITIVE)
+    mission_duration_s = mission.optional_number("duration_s", DURATION_RANGE)
     log_dir = Path(mission.string("log_dir", DEFAULT_LOG_DIR))
     mission.finish()
 
@@ -465,7 +469,7 @@ def _edge_list(table: Table, index: dict[str, int]) -> list[tuple[int, int, floa
 def _leader(table: Table) -> Trajectory:
     """``[leader]``: ``kind`` and that kind's parameters (docs/config.md)."""
     kind = table.string("kind", choices=LEADER_KINDS)
-    duration_s = table.optional_number("duration_s", POSITIVE) if kind != "waypoints" else None
+    duration_s = table.optional_number("duration_s", DURATION_RANGE) if kind != "waypoints" else None
     if kind == "hold":
         trajectory: Trajectory = HoldTrajectory(table.vector3("position"), duration_s)
     elif kind == "line":

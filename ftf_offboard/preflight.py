@@ -20,6 +20,8 @@ if TYPE_CHECKING:
 
 PLAN_SAMPLES_PER_S = 20.0
 """Samples per second of the leader trajectory when the plan is checked against the limits."""
+MAX_PLAN_SAMPLES = 12_000
+"""At most this many samples (a flight longer than 600 s is sampled more sparsely)."""
 UNBOUNDED_PLAN_HORIZON_S = 600.0
 """Horizon checked for a trajectory without an end, seconds (periodic ones repeat within it)."""
 
@@ -30,7 +32,8 @@ def check_plan_fits_safety(config: FlightConfig) -> None:
     - the takeoff altitude inside the geofence's z range and at least the minimum altitude;
     - each configured local origin, climbed to the takeoff altitude, inside the geofence;
     - the formation's targets p_d(t) + Δ_i − Δ̄ inside the geofence and above the minimum
-      altitude, and the leader slower than the maximum speed, sampled over the flight.
+      altitude, and the leader slower than the maximum speed, sampled over the flight
+      (:data:`PLAN_SAMPLES_PER_S`, at most :data:`MAX_PLAN_SAMPLES` samples, the end included).
     """
     safety, where = config.safety, f"{config.source}"
     fence_min, fence_max = np.array(safety.geofence_min_m), np.array(safety.geofence_max_m)
@@ -52,7 +55,8 @@ def check_plan_fits_safety(config: FlightConfig) -> None:
             )
     horizon = config.duration_s if config.duration_s is not None else UNBOUNDED_PLAN_HORIZON_S
     centred = config.offsets - config.offsets.mean(axis=0)
-    for t in np.linspace(0.0, horizon, int(horizon * PLAN_SAMPLES_PER_S) + 2):
+    samples = min(int(horizon * PLAN_SAMPLES_PER_S), MAX_PLAN_SAMPLES) + 2
+    for t in np.linspace(0.0, horizon, samples):
         position, velocity, _ = config.leader.sample(float(t))
         speed = float(np.linalg.norm(velocity))
         if speed > safety.max_speed_mps:

@@ -94,11 +94,15 @@ def test_check_accepts_origins_and_starts_from_the_takeoff_points(tmp_path: Path
     assert start.tolist() == [[-5.0, 2.0, 1.0], [2.0, -4.0, 1.0], [1.0, 3.0, 1.0]]
 
 
-@pytest.mark.parametrize("option", ["--threshold", "--horizon"])
-def test_check_rejects_non_positive_measurement_options(option: str) -> None:
-    result = _check("--offline", option, "0", str(SECTION4))
+@pytest.mark.parametrize(
+    ("option", "value", "expected"),
+    [("--threshold", "0", "expected a number > 0, got 0"), ("--horizon", "nan", "expected a number in (0, 3600], got nan"),
+     ("--horizon", "1e9", "expected a number in (0, 3600], got 1e+09")],
+)
+def test_check_rejects_bad_measurement_options(option: str, value: str, expected: str) -> None:
+    result = _check("--offline", option, value, str(SECTION4))
     assert result.returncode == 2 and "Traceback" not in result.stderr
-    assert result.stderr == f"ftf-offboard: error: {option}: expected a number > 0, got 0\n"
+    assert result.stderr == f"ftf-offboard: error: {option}: {expected}\n"
 
 
 def test_check_says_whether_connections_were_probed(tmp_path: Path) -> None:

@@ -7,14 +7,18 @@ import math
 import socket
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from conftest import free_udp_port_block
-from ftf_offboard.config import load_config
+from ftf_offboard.config import load_config, parse_config
 from ftf_offboard.errors import UsageError
+from ftf_offboard.preflight import check_plan_fits_safety
 
 BASE = """\
 [mission]
@@ -307,3 +311,41 @@ def test_vehicles_may_share_a_url_when_system_ids_differ(tmp_path: Path, ports: 
 def test_same_system_id_on_different_connections_is_fine(tmp_path: Path, ports: dict[str, int]) -> None:
     text = base_text(ports).replace("system_id = 3", "system_id = 1")
     assert [v.system_id for v in load_config(write(tmp_path, text)).vehicles] == [1, 2, 1]
+
+
+def _leaves(node: object, path: tuple = ()) -> list[tuple]:
+    """Paths to every leaf and every table of a parsed TOML document."""
+    found = [path] if path else []
+    if isinstance(node, dict):
+        for key, value in node.items():
+            found += _leaves(value, (*path, key))
+    elif isinstance(node, list):
+        for k, value in enumerate(node):
+            found += _leaves(value, (*path, k))
+    return found
+
+
+_TOML_VALUES = st.one_of(
+    st.none(), st.booleans(), st.integers(-(2**63), 2**63 - 1), st.floats(), st.text(max_size=8),
+    st.lists(st.one_of(st.integers(-3, 3), st.floats(-5, 5), st.text(max_size=3)), max_size=4),
+    st.dictionaries(st.text(max_size=5), st.integers(-3, 3), max_size=3),
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_single_corruption_is_a_usage_error_or_valid(ports: dict[str, int], data: st.DataObject) -> None:
+    document = tomllib.loads(base_text(ports))
+    path = data.draw(st.sampled_from(_leaves(document)))
+    value = data.draw(_TOML_VALUES)
+    parent = document
+    for key in path[:-1]:
+        parent = parent[key]
+    if value is None:
+        del parent[path[-1]]
+    else:
+        parent[path[-1]] = value
+    try:
+        check_plan_fits_safety(parse_config(document, "fuzz.toml"))
+    except UsageError as error:
+        assert "\n" not in str(error) and str(error).startswith("fuzz.toml: ")
