@@ -46,6 +46,9 @@ CONVERGENCE_THRESHOLDS_M = (1e-2, 1e-3)
 OBSERVER_THRESHOLD_RADPS2 = 1e-2
 """Threshold on |d/J − d̂'| for an observer axis's convergence time, rad/s²."""
 
+LITERAL_DURATION_S = 4.0
+"""How long the literal loop (no limits) is flown to show that it diverges, s."""
+
 STEADY_STATE_WINDOW_S = 5.0
 """The steady-state error is the max of max_i ‖e_i‖ over the run's last this-many seconds."""
 
@@ -106,11 +109,13 @@ OPEN_CHOICES: dict[str, str] = {
 
 @dataclass(frozen=True)
 class PaperRun:
-    """The outputs of :func:`run_paper`: both closed loops, the sweep, and the wall time."""
+    """The outputs of :func:`run_paper`: the closed loops (with and without observer, and the
+    literal loop without limits), the Figure 7 sweep, and the wall time."""
 
     setup: PaperSetup
     with_observer: ClosedLoopResult
     without_observer: ClosedLoopResult
+    without_limits: ClosedLoopResult
     sweep: list[SweepRow]
     wall_time_s: float
 
@@ -136,6 +141,14 @@ def run_paper(setup: PaperSetup = PaperSetup(),
         attitude_gains=setup.attitude, observer_gains=setup.observer, yaw=setup.yaw_rad,
         scheme=setup.scheme, differentiator_tc_s=setup.differentiator_tc_s,
         record_every=2, progress=lambda fraction: say(f"  closed loop {fraction:4.0%}"))
+    say(f"literal loop without limits: up to {LITERAL_DURATION_S:g} s")
+    with np.errstate(over="ignore", invalid="ignore"):
+        literal = simulate_closed_loop(
+            PAPER_INITIAL_POSITIONS_M, PAPER_GRAPH, PAPER_OFFSETS_M, setup.leader,
+            setup.consensus, None, params=setup.params, duration_s=LITERAL_DURATION_S,
+            dt_s=setup.dt_s, disturbance=paper_disturbance, attitude_gains=setup.attitude,
+            observer_gains=setup.observer, yaw=setup.yaw_rad, scheme=setup.scheme,
+            differentiator_tc_s=setup.differentiator_tc_s, record_every=2)
     say(f"Figure 7 sweep: {len(setup.sweep_initial_sums_m)} values of X(0), schemes "
         f"{', '.join(setup.sweep_schemes)}")
     sweep = convergence_sweep(
@@ -144,7 +157,7 @@ def run_paper(setup: PaperSetup = PaperSetup(),
         setup.sweep_duration_s, setup.sweep_dt_s,
         progress=lambda scheme: say(f"  sweep: {scheme}"))
     return PaperRun(setup, select_vehicles(both, np.arange(n)),
-                    select_vehicles(both, np.arange(n, 2 * n)), sweep,
+                    select_vehicles(both, np.arange(n, 2 * n)), literal, sweep,
                     time.perf_counter() - started)
 
 
@@ -187,6 +200,22 @@ def observer_summary(result: ClosedLoopResult, setup: PaperSetup) -> list[dict[s
             "steady_state_max_error_radps2": float(errors[window, axis].max()),
         })
     return rows
+
+
+def literal_summary(result: ClosedLoopResult, g: float) -> dict[str, object]:
+    """What happens without limits: the first time μ_z + g ≤ 0 (the arctan of (23) flips),
+    the largest |pitch|, the error at the end of the record, and the divergence time."""
+    flipped = np.flatnonzero((result.mu[..., 2] + g <= 0.0).any(axis=1))
+    finite = np.isfinite(result.max_error_norm)
+    return {
+        "first_time_mu_z_plus_g_not_positive_s": (float(result.times[flipped[0]])
+                                                  if flipped.size else None),
+        "max_abs_pitch_deg": float(np.degrees(np.nanmax(np.abs(result.euler[finite, :, 1])))),
+        "max_error_m_at_1s": float(result.max_error_norm[np.searchsorted(result.times, 1.0)]),
+        "last_finite_max_error_m": float(result.max_error_norm[finite][-1]),
+        "diverged_at_s": result.diverged_at_s,
+        "simulated_s": float(result.times[-1]),
+    }
 
 
 def sweep_ratio(row: SweepRow) -> float | None:

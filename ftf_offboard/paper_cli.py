@@ -1,6 +1,6 @@
 """``ftf-offboard paper --out DIR``: reproduce Section 4 of the paper, figures and results.
 
-Writes fig2_trajectories.png … fig7_convergence.png, formation_error.png, observer.png,
+Writes fig2_trajectories.png … fig7_convergence.png, fig8_formation_error.png, fig9_observer.png,
 results.json and results.md into DIR; progress goes to stderr, a summary to stdout.
 """
 
@@ -39,6 +39,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sweep-dt", type=float, default=_DEFAULTS.sweep_dt_s,
                         metavar="SECONDS",
                         help=f"step of the Figure 7 double integrators (default {_DEFAULTS.sweep_dt_s:g})")
+    parser.add_argument("--sweep-duration", type=float, default=_DEFAULTS.sweep_duration_s,
+                        metavar="SECONDS",
+                        help="longest simulated time of each Figure 7 run "
+                             f"(default {_DEFAULTS.sweep_duration_s:g})")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -54,6 +58,7 @@ def setup_from_args(args: argparse.Namespace) -> PaperSetup:
     dt = _positive("--dt", args.dt)
     duration = _positive("--duration", args.duration)
     sweep_dt = _positive("--sweep-dt", args.sweep_dt)
+    sweep_duration = _positive("--sweep-duration", args.sweep_duration)
     if args.scheme not in SCHEMES:
         raise UsageError(f"--scheme {args.scheme!r} is unknown; valid: {', '.join(SCHEMES)}")
     if duration < 10 * dt:
@@ -63,6 +68,7 @@ def setup_from_args(args: argparse.Namespace) -> PaperSetup:
         raise UsageError(f"--sweep-points must be >= 2, got {args.sweep_points}")
     return dataclasses.replace(
         _DEFAULTS, dt_s=dt, duration_s=duration, scheme=args.scheme, sweep_dt_s=sweep_dt,
+        sweep_duration_s=sweep_duration,
         sweep_initial_sums_m=tuple(float(v) for v in np.geomspace(1.0, 1e4, args.sweep_points)))
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import matplotlib
@@ -27,6 +28,18 @@ SCHEME_STYLES = {"fixed_time": ("fixed-time (10)", "o-"), "finite_time": ("finit
                  "linear": ("linear PD (exponents 1)", "^:")}
 
 
+MAX_PLOTTED_SAMPLES = 2500
+"""Time series are thinned to about this many samples per line before drawing (speed only)."""
+
+
+def _thinned(result: ClosedLoopResult) -> ClosedLoopResult:
+    """Every k-th sample of ``result`` so that at most about :data:`MAX_PLOTTED_SAMPLES` remain."""
+    stride = max(1, len(result.times) // MAX_PLOTTED_SAMPLES)
+    return dataclasses.replace(result, **{
+        f.name: getattr(result, f.name)[::stride] for f in dataclasses.fields(result)
+        if isinstance(getattr(result, f.name), np.ndarray)})
+
+
 def _save(figure: Figure, path: Path) -> Path:
     """Write ``figure`` as PNG and close it."""
     figure.savefig(path, dpi=110)
@@ -39,7 +52,7 @@ def _label(vehicle: int) -> str:
 
 
 def _desired_positions(result: ClosedLoopResult) -> np.ndarray:
-    """p_d + Δ_i − Δ̄ per vehicle, ``(K, n, 3)``: where objective (5) puts follower i."""
+    """p_d + Δ_i − mean Δ per vehicle, ``(K, n, 3)``: where objective (5) puts follower i."""
     centred = PAPER_OFFSETS_M - PAPER_OFFSETS_M.mean(axis=0)
     return result.leader_positions[:, None, :] + centred[None, :, :]
 
@@ -88,7 +101,7 @@ def _time_grid(result: ClosedLoopResult, series: np.ndarray, desired: np.ndarray
 def figure_positions(result: ClosedLoopResult, path: Path) -> Path:
     """Figure 3: positions against time, with p_d + Δ_i − Δ̄ dashed."""
     return _time_grid(result, result.positions, _desired_positions(result), AXIS_NAMES, "m",
-                      "Fig. 3 — positions (dashed: p_d + Δ_i − Δ̄)", path)
+                      "Fig. 3 — positions (dashed: p_d + Δ_i − mean Δ)", path)
 
 
 def figure_attitudes(result: ClosedLoopResult, path: Path) -> Path:
@@ -140,8 +153,8 @@ def figure_formation_error(run: PaperRun, path: Path) -> Path:
                       textcoords="offset points", xytext=(-40, 3), fontsize=8, color="grey")
     axes.set_xlabel("time t (s)")
     axes.set_ylabel("max_i ‖e_i‖ (m)")
-    axes.set_title(f"Formation error (11), dt = {run.setup.dt_s:g} s: the floor under 1e-3 m "
-                   "is the observer's chatter")
+    axes.set_title(f"Fig. 8 — formation error (11) at dt = {run.setup.dt_s:g} s "
+                   "(the floor under 1e-3 m shrinks with dt)")
     axes.grid(alpha=0.3, which="both")
     axes.legend()
     figure.tight_layout()
@@ -167,21 +180,23 @@ def figure_observer(run: PaperRun, path: Path) -> Path:
     panels[0, 0].legend(fontsize=8)
     for panel in panels[-1]:
         panel.set_xlabel("time t (s)")
-    figure.suptitle("Disturbance observer, follower 1 (dotted: 1e-2 rad/s²)")
+    figure.suptitle("Fig. 9 — disturbance observer (24), follower 1 (dotted: 1e-2 rad/s²)")
     figure.tight_layout()
     return _save(figure, path)
 
 
 def write_figures(run: PaperRun, out_dir: Path) -> list[Path]:
     """Draw every figure into ``out_dir``; returns the files written."""
-    result = run.with_observer
+    result = _thinned(run.with_observer)
+    thinned_run = dataclasses.replace(run, with_observer=result,
+                                      without_observer=_thinned(run.without_observer))
     return [
         figure_trajectories(result, out_dir / "fig2_trajectories.png"),
         figure_positions(result, out_dir / "fig3_positions.png"),
         figure_attitudes(result, out_dir / "fig4_attitudes.png"),
         figure_velocities(result, out_dir / "fig5_velocities.png"),
         figure_rates(result, out_dir / "fig6_rates.png"),
-        figure_convergence(run, out_dir / "fig7_convergence.png"),
-        figure_formation_error(run, out_dir / "formation_error.png"),
-        figure_observer(run, out_dir / "observer.png"),
+        figure_convergence(thinned_run, out_dir / "fig7_convergence.png"),
+        figure_formation_error(thinned_run, out_dir / "fig8_formation_error.png"),
+        figure_observer(thinned_run, out_dir / "fig9_observer.png"),
     ]

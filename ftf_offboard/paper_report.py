@@ -19,6 +19,7 @@ from ftf_offboard.paper import (
     PAPER_OFFSETS_M,
     PaperRun,
     closed_loop_summary,
+    literal_summary,
     observer_summary,
     paper_initial_error_sum,
     sweep_ratio,
@@ -89,6 +90,7 @@ def results_dict(run: PaperRun) -> dict[str, Any]:
         "open_choices": OPEN_CHOICES,
         "closed_loop_with_observer": closed_loop_summary(run.with_observer),
         "closed_loop_without_observer": closed_loop_summary(run.without_observer),
+        "closed_loop_without_limits": literal_summary(run.without_limits, setup.params.g),
         "observer": {"threshold_radps2": OBSERVER_THRESHOLD_RADPS2,
                      "initial_estimate": "d̂'(0) = 0, ω̂(0) = ω(0)",
                      "axes": observer_summary(run.with_observer, setup)},
@@ -117,6 +119,7 @@ def results_markdown(results: dict[str, Any]) -> str:
     parameters = results["parameters"]
     with_obs = results["closed_loop_with_observer"]
     without = results["closed_loop_without_observer"]
+    literal = results["closed_loop_without_limits"]
     limits = parameters["limits"]
     lines = [
         "# Section 4 reproduced",
@@ -140,6 +143,13 @@ def results_markdown(results: dict[str, Any]) -> str:
         f"{without['steady_state_max_error_m']:.3g} m |",
         f"| at t = 0 | {with_obs['max_error_at_start_m']:.3g} m | "
         f"{without['max_error_at_start_m']:.3g} m |",
+        "",
+        "## Without limits (the paper's literal loop)",
+        "",
+        f"μ_z + g ≤ 0 first at t = {_seconds(literal['first_time_mu_z_plus_g_not_positive_s'])}, "
+        f"|pitch| up to {literal['max_abs_pitch_deg']:.0f}°, max_i ‖e_i‖ = "
+        f"{literal['max_error_m_at_1s']:.3g} m at 1 s; diverged (non-finite state) at "
+        f"{_seconds(literal['diverged_at_s'])}.",
         "",
         "## Observer (24): |d/J − d̂'| < "
         f"{results['observer']['threshold_radps2']:g} rad/s² on every follower",

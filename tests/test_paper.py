@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from ftf_offboard.cli import main
+from ftf_offboard.formation import polygon_offsets
 from ftf_offboard.laws import ActuatorLimits, ConsensusGains
 from ftf_offboard.metrics import convergence_time
 from ftf_offboard.paper import (
@@ -16,7 +21,6 @@ from ftf_offboard.paper import (
 )
 from ftf_offboard.paper_closed_loop import ClosedLoopResult, select_vehicles, simulate_closed_loop
 from ftf_offboard.paper_sweep import convergence_sweep, initial_error_sum, scaled_initial_positions
-from ftf_offboard.formation import polygon_offsets
 from ftf_offboard.trajectories import paper_leader
 
 OBJECTIVE_M = 1e-2
@@ -141,3 +145,45 @@ def test_simulate_rejects_bad_arguments(kwargs: dict[str, object], message: str)
     with pytest.raises(ValueError, match=message):
         simulate_closed_loop(PAPER_INITIAL_POSITIONS_M, PAPER_GRAPH, PAPER_OFFSETS_M,
                              paper_leader(), **arguments)  # type: ignore[arg-type]
+
+
+def test_cli_bad_arguments_exit_2_with_one_line(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for arguments, named in ((["--dt", "-0.001"], "--dt"), (["--scheme", "sliding"], "--scheme"),
+                             (["--duration", "nan"], "--duration"),
+                             (["--sweep-points", "1"], "--sweep-points")):
+        assert main(["paper", "--out", str(tmp_path / "out"), *arguments]) == 2
+        message = capsys.readouterr().err.strip()
+        assert named in message and "\n" not in message
+    assert main(["paper", "--out", str(blocker / "inside")]) == 2
+    assert "--out" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["paper", "--out", str(tmp_path), "--dt", "fast"])
+    assert exit_info.value.code == 2
+
+
+def test_cli_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["paper", "--out", str(tmp_path), "--duration", "6", "--dt", "2e-3",
+                 "--sweep-points", "3", "--sweep-dt", "5e-3", "--sweep-duration", "12"])
+    assert code == 0
+    captured = capsys.readouterr()
+    assert "closed loop" in captured.err and "sweep" in captured.err
+    for name in ("fig2_trajectories.png", "fig3_positions.png", "fig4_attitudes.png",
+                 "fig5_velocities.png", "fig6_rates.png", "fig7_convergence.png",
+                 "fig8_formation_error.png", "fig9_observer.png", "results.md"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["parameters"]["dt_s"] == 2e-3
+    assert set(results["open_choices"]) >= {"consensus.alpha1_prime", "observer.alpha",
+                                            "observer.rho3", "yaw_rad", "duration_s", "dt_s"}
+    rows = results["figure7"]["rows"]
+    assert [row["X0_m"] for row in rows] == pytest.approx([1.0, 100.0, 1e4])
+    assert rows[0]["fixed_time_s"] is not None and rows[-1]["finite_time_s"] is None
+    assert "double integrators" in results["figure7"]["dynamics"]
+    assert results["closed_loop_without_limits"]["diverged_at_s"] is not None
+    assert [row["axis"] for row in results["observer"]["axes"]] == ["roll", "pitch", "yaw"]
+    assert results["closed_loop_with_observer"]["max_error_at_start_m"] > 5.0
+    markdown = (tmp_path / "results.md").read_text()
+    assert "Figure 7" in markdown and "bound (25)" in markdown and "not reached" in markdown
