@@ -202,26 +202,26 @@ def main() -> None:
     header = f"{'n':>5} | {'decode p50/p99 ms':>18} | {'law p50/p99 ms':>16} | {'encode+send p50/p99 ms':>22} | {'tick p50/p99 ms':>16} | {'tick p99 / n':>12} | {'p99 / baseline':>14}"
     print(header)
     print("-" * len(header))
-    per_vehicle_p99: dict[int, float] = {}
-    fixed_p99 = 0.0
+    ticks: dict[int, np.ndarray] = {}
     for n in SIZES:
         costs = asyncio.run(tick_costs(n))
+        ticks[n] = costs["tick"]
         p = {name: np.percentile(values, [50, 99]) * 1e3 for name, values in costs.items()}
         tick_p99 = p["tick"][1] / 1e3
-        per_vehicle_p99[n] = tick_p99 / n
-        if n == SIZES[0]:
-            fixed_p99 = tick_p99
         print(f"{n:>5} | {p['decode'][0]:8.3f}/{p['decode'][1]:<9.3f} | {p['law'][0]:7.3f}/{p['law'][1]:<8.3f} | "
               f"{p['encode_send'][0]:10.3f}/{p['encode_send'][1]:<11.3f} | {p['tick'][0]:7.3f}/{p['tick'][1]:<8.3f} | "
               f"{tick_p99 / n * 1e6:9.1f} µs | {tick_p99 / baseline:12.0f}×")
-    slope = (per_vehicle_p99[SIZES[-1]] * SIZES[-1] - fixed_p99) / (SIZES[-1] - SIZES[0])
-    per_vehicle = slope + 2 * receive
-    capacity = int((BUDGET_FRACTION * period - fixed_p99) / per_vehicle)
     print()
-    print(f"capacity at {RATE_HZ:g} Hz: tick p99 grows {slope * 1e6:.1f} µs per vehicle plus 2 datagrams × "
-          f"{receive * 1e6:.1f} µs received = {per_vehicle * 1e6:.1f} µs per vehicle; "
-          f"{BUDGET_FRACTION:.0%} of {period * 1e3:g} ms holds about {capacity} vehicles in one process "
-          f"(system ids cap one connection at 254; more need more ports)")
+    for label, q in (("p50", 50), ("p99", 99)):
+        small, large = (float(np.percentile(ticks[k], q)) for k in (SIZES[0], SIZES[-1]))
+        slope = (large - small) / (SIZES[-1] - SIZES[0])
+        per_vehicle = slope + 2 * receive
+        capacity = max(0, int((BUDGET_FRACTION * period - small) / per_vehicle))
+        print(f"capacity at {RATE_HZ:g} Hz from the {label} tick: {slope * 1e6:.1f} µs per vehicle + 2 datagrams × "
+              f"{receive * 1e6:.1f} µs received = {per_vehicle * 1e6:.1f} µs ({per_vehicle / baseline:.1f}× baseline); "
+              f"{BUDGET_FRACTION:.0%} of {period * 1e3:g} ms holds about {capacity} vehicles in one process")
+    print("(system ids cap one connection at 254 vehicles; more share several ports. On a loaded machine the p99 "
+          "is set by preemption, not by the code: compare the baseline with DESIGN.md's 7.5 µs.)")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ origin_i = enu_from_geodetic(GLOBAL_POSITION_INT_i, formation origin) − LOCAL_
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -69,8 +70,9 @@ class FleetState:
         self.position_ned = np.zeros((n, 3))
         self.velocity_ned = np.zeros((n, 3))
         self.euler_ned = np.zeros((n, 3))
-        self.position_time_s = np.full(n, -np.inf)
-        self.attitude_time_s = np.full(n, -np.inf)
+        self.position_time_s = [-math.inf] * n
+        """Vehicle time of each latest LOCAL_POSITION_NED, s (plain lists: touched per message)."""
+        self.attitude_time_s = [-math.inf] * n
         self.sample_clock_s = np.full(n, -np.inf)
         """Clock time of each vehicle's latest complete sample (for link age)."""
         self.modes: list[VehicleMode | None] = [None] * n
@@ -124,13 +126,14 @@ class FleetState:
 
     def _sampled(self, vehicle: int) -> None:
         """Tell the clock when both position and attitude have reached a new time."""
-        sample_time = min(self.position_time_s[vehicle], self.attitude_time_s[vehicle])
-        if np.isfinite(sample_time):
-            self.sample_clock_s[vehicle] = self.clock.observe(vehicle, float(sample_time))
+        position_time, attitude_time = self.position_time_s[vehicle], self.attitude_time_s[vehicle]
+        sample_time = position_time if position_time < attitude_time else attitude_time
+        if sample_time > -math.inf:
+            self.sample_clock_s[vehicle] = self.clock.observe(vehicle, sample_time)
 
     def _measure_origin(self, vehicle: int) -> None:
         """Measure the vehicle's local-origin offset while it is still allowed to change."""
-        if self.origin_frozen[vehicle] or not np.isfinite(self.position_time_s[vehicle]):
+        if self.origin_frozen[vehicle] or self.position_time_s[vehicle] == -math.inf:
             return
         lat, lon, alt = self.global_position[vehicle]
         if self.origin is None:
