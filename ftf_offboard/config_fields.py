@@ -67,7 +67,7 @@ def _type_name(value: Any) -> str:
     if isinstance(value, str):
         return f"the string {value!r}"
     if isinstance(value, list):
-        return "an array"
+        return f"an array of {len(value)}"
     if isinstance(value, dict):
         return "a table"
     return type(value).__name__
@@ -175,9 +175,13 @@ class Table:
 
     def tables(self, key: str) -> list[Table]:
         """The array of tables ``key`` (``[[key]]`` in TOML), at least one."""
+        expected = f"expected one or more [[{self.field(key)}]] tables"
+        if key not in self._data:
+            self._read.add(key)
+            raise self.error(key, f"missing field: {expected}")
         value = self.raw(key)
         if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
-            raise self.error(key, f"expected one or more [[{self.field(key)}]] tables")
+            raise self.error(key, expected)
         return [Table(self.source, f"{self.field(key)}[{k}]", v) for k, v in enumerate(value)]
 
     def expect_only(self, allowed: tuple[str, ...]) -> None:
@@ -191,7 +195,9 @@ class Table:
         """The unknown-key error, with the closest known key or the list of known ones."""
         close = difflib.get_close_matches(key, known, n=1)
         hint = f"did you mean '{close[0]}'?" if close else f"expected one of: {', '.join(sorted(known))}"
-        return self.error(key, f"unknown key ({hint})")
+        value = self._data[key]
+        is_table = isinstance(value, dict) or (isinstance(value, list) and value and isinstance(value[0], dict))
+        return self.error(key, f"unknown {'table' if is_table else 'key'} ({hint})")
 
     def finish(self, used_elsewhere: Mapping[str, str] | None = None) -> None:
         """Raise on the first key that was never read: unknown keys are errors, not ignored.

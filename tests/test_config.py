@@ -168,8 +168,8 @@ BAD_CONFIGS = [
      "vehicles[1].hover_thrust: expected a number in (0, 1), got 1.2"),
     ("zero rate", _append("[control]\nrate_hz = 0"), "control.rate_hz: expected a number in (2, 1000], got 0"),
     ("unknown key", _replace("kp = 3.5", "kpp = 3.5"), "control.gains.kpp: unknown key (did you mean 'kp'?)"),
-    ("misspelt section", _append("[failsafes]\ntelemetry_timeout_s = 1.0"), "failsafes: unknown key (did you mean 'failsafe'?)"),
-    ("unknown section", _append("[telemetry]\nrate = 1"), "telemetry: unknown key (expected one of: control, failsafe, formation, leader, mission, mqtt, origin, "
+    ("misspelt section", _append("[failsafes]\ntelemetry_timeout_s = 1.0"), "failsafes: unknown table (did you mean 'failsafe'?)"),
+    ("unknown section", _append("[telemetry]\nrate = 1"), "telemetry: unknown table (expected one of: control, failsafe, formation, leader, mission, mqtt, origin, "
      "safety, vehicles)"),
     ("unknown shape", _replace('shape = "polygon"', 'shape = "hexagon"'),
      "formation.shape: expected one of polygon, line, grid, got 'hexagon'"),
@@ -203,7 +203,7 @@ BAD_CONFIGS = [
     ("unknown leader kind", _replace('kind = "circle"', 'kind = "spiral"'),
      "leader.kind: expected one of hold, line, circle, lemniscate, waypoints, got 'spiral'"),
     ("vector of two", _replace("center = [0.0, 0.0, 5.0]", "center = [0.0, 5.0]"),
-     "leader.center: expected an array of 3 numbers [x, y, z], got an array"),
+     "leader.center: expected an array of 3 numbers [x, y, z], got an array of 2"),
     ("leader outside the geofence", _append("[safety]\ngeofence_max_m = [4.0, 100.0, 50.0]"),
      "leader: the formation leaves safety's geofence at t = "),
     ("leader too fast", _append("[safety]\nmax_speed_mps = 0.5"),
@@ -211,10 +211,10 @@ BAD_CONFIGS = [
     ("bad scheme", _append('[control]\nscheme = "pid"'),
      "control.scheme: expected one of fixed_time, finite_time, linear, got 'pid'"),
     ("misnamed vehicles table", lambda text: text.replace("[[vehicles]]", "[[drones]]"),
-     "drones: unknown key (expected one of: control, failsafe, formation, leader, mission, mqtt, origin, safety, "
+     "drones: unknown table (expected one of: control, failsafe, formation, leader, mission, mqtt, origin, safety, "
      "vehicles)"),
     ("no vehicles", lambda text: text.split("[[vehicles]]")[0] + "[formation]" + text.split("[formation]")[1],
-     "vehicles: missing field"),
+     "vehicles: missing field: expected one or more [[vehicles]] tables"),
     ("takeoff point outside the geofence", _append("[safety]\ngeofence_min_m = [2.0, -100.0, -1.0]"),
      "vehicles[2].origin_enu_m: vehicle 'c' would take off to [1.0, -2.0, 2.0], outside safety's geofence"),
     ("bad broker URL", _append('[mqtt]\nbroker = "tcp://localhost"'),
