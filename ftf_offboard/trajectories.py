@@ -93,7 +93,7 @@ class LineTrajectory:
     def sample(self, t: float) -> Sample:
         """Position on the line; at rest before 0 and after ``duration_s``."""
         start = np.array(self.start)
-        if t <= 0.0:
+        if t < 0.0:
             return _at_rest(start)
         velocity = np.array(self.velocity)
         if self.duration_s is not None and t >= self.duration_s:

@@ -146,3 +146,8 @@ def test_samples_are_fresh_arrays() -> None:
     first = hold.sample(0.0)[0]
     first[0] = 99.0
     assert hold.sample(0.0)[0][0] == 1.0
+
+
+def test_moving_trajectories_already_move_at_time_zero() -> None:
+    np.testing.assert_allclose(TRAJECTORIES["line"].sample(0.0)[1], [1.0, -0.5, 0.2])
+    assert np.linalg.norm(TRAJECTORIES["circle"].sample(0.0)[1]) == pytest.approx(1.2)
