@@ -1,6 +1,7 @@
 """The supervisor's MAVLink links: one endpoint per connection, vehicles told apart by system id.
 
-Several vehicles may share one connection (PX4 puts every instance beyond 10 on port 14549):
+A connection is a UDP socket (``udpin``/``udpout``) or a serial device (``serial``, read in a
+thread: :mod:`ftf_offboard.supervisor.serial_link`). Several vehicles may share one connection (PX4 puts every instance beyond 10 on port 14549):
 all of them arrive on one socket and are demultiplexed by the frame's source system id. One
 socket per *connection*, not per vehicle, is also what scales: DESIGN.md measured one socket
 per vehicle starving a 100 Hz tick beyond ~100 vehicles, and one shared socket not.
@@ -21,6 +22,7 @@ from ftf_offboard.mavlink.connection import ConnectionSpec
 from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
 from ftf_offboard.supervisor.autopilot import MAV_CMD_SET_MESSAGE_INTERVAL, CommandLong
 from ftf_offboard.supervisor.logs import TlogWriter
+from ftf_offboard.supervisor.serial_link import SerialEndpoint
 from ftf_offboard.supervisor.state import FleetState
 
 SUPERVISOR_SYSTEM_ID = 245
@@ -31,11 +33,14 @@ SUPERVISOR_COMPONENT_ID = 191
 _SECONDS_TO_MS = 1000.0
 
 
+Endpoint = MavlinkEndpoint | SerialEndpoint
+
+
 @dataclass
 class _Route:
     """Where one vehicle is: its endpoint, ids and (once heard) its address."""
 
-    endpoint: MavlinkEndpoint
+    endpoint: Endpoint
     system_id: int
     component_id: int
     address: Address | None
@@ -48,7 +53,7 @@ class Links:
     def __init__(self) -> None:
         self._routes: list[_Route] = []
         self._by_endpoint_sysid: dict[tuple[int, int], int] = {}
-        self.endpoints: list[MavlinkEndpoint] = []
+        self.endpoints: list[Endpoint] = []
         self.unrouted = 0
         self._state: FleetState | None = None
 
@@ -57,12 +62,11 @@ class Links:
                    tlogs: dict[str, TlogWriter] | None = None) -> Links:
         """Open one endpoint per distinct connection of ``vehicles`` and route into ``state``.
 
-        Raises UsageError naming the URL when a socket cannot be opened (serial connections
-        are not supported by this transport yet).
+        Raises UsageError naming the vehicle and URL when a socket or device cannot be opened.
         """
         links = cls()
         links._state = state
-        by_connection: dict[ConnectionSpec, MavlinkEndpoint] = {}
+        by_connection: dict[ConnectionSpec, Endpoint] = {}
         try:
             for index, vehicle in enumerate(vehicles):
                 spec = vehicle.connection
@@ -71,7 +75,7 @@ class Links:
                     endpoint = await links._open_endpoint(vehicle, len(links.endpoints))
                     by_connection[spec] = endpoint
                     links.endpoints.append(endpoint)
-                address = spec.address if spec.scheme == "udpout" else None
+                address = {"udpout": spec.address, "serial": (spec.device, 0)}.get(spec.scheme)
                 tlog = tlogs.get(vehicle.name) if tlogs else None
                 links._routes.append(_Route(endpoint, vehicle.system_id, vehicle.component_id, address, tlog))
                 links._by_endpoint_sysid[(links.endpoints.index(endpoint), vehicle.system_id)] = index
@@ -80,13 +84,17 @@ class Links:
             raise
         return links
 
-    async def _open_endpoint(self, vehicle: VehicleConfig, endpoint_index: int) -> MavlinkEndpoint:
+    async def _open_endpoint(self, vehicle: VehicleConfig, endpoint_index: int) -> Endpoint:
         spec = vehicle.connection
-        if spec.scheme == "serial":
-            raise UsageError(f"vehicle {vehicle.name!r}: url {vehicle.url!r}: serial links are not supported yet; use udpin:// or udpout://")
 
         def on_message(message: Any, address: Address) -> None:
             self._deliver(endpoint_index, message, address)
+
+        if spec.scheme == "serial":
+            try:
+                return SerialEndpoint(spec, SUPERVISOR_SYSTEM_ID, SUPERVISOR_COMPONENT_ID, on_message)
+            except UsageError as error:
+                raise UsageError(f"vehicle {vehicle.name!r}: url {vehicle.url!r}: {error}") from None
 
         local = spec.address if spec.scheme == "udpin" else None
         remote = spec.address if spec.scheme == "udpout" else None
