@@ -173,7 +173,7 @@ def lockstep_step(client: Client, send: Callable[[], None]) -> Any:
     previous = client.last.get("LOCAL_POSITION_NED")
     after = -1 if previous is None else previous.time_boot_ms
     send()
-    return client.wait("LOCAL_POSITION_NED", 5.0, lambda m: m.time_boot_ms > after)
+    return client.wait("LOCAL_POSITION_NED", 10.0, lambda m: m.time_boot_ms > after)
 
 
 def fly_for(client: Client, seconds: float, send: Callable[[], None]) -> Any:

@@ -95,7 +95,8 @@ def test_three_vehicles_fly_independently() -> None:
             for c in clients:
                 positions[c.target_system] = lockstep_step(c, lambda: None)
             if period == 10:
-                for c in clients:
+                for c, thrust in zip(clients, thrusts):
+                    c.send_attitude(thrust=thrust)
                     assert c.command_acks(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0, count=2) == [0, 0]
                     assert c.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
         heights = [-positions[i].z for i in (1, 2, 3)]
