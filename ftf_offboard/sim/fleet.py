@@ -50,6 +50,10 @@ def attitude_loop_gains(params: ParameterTable) -> AttitudeLoopGains:
         ),
         differentiator_tc_s=params["FTF_DIFF_TC"],
         tau_max=params["SIM_TAU_MAX"],
+        rate_max_radps=(
+            math.radians(params["MC_ROLLRATE_MAX"]), math.radians(params["MC_PITCHRATE_MAX"]),
+            math.radians(params["MC_YAWRATE_MAX"]),
+        ),
     )
 
 
