@@ -74,6 +74,7 @@ class PaperSetup:
     sweep_duration_s: float = 40.0
     sweep_dt_s: float = 2e-3
     leader: CircleTrajectory = field(default_factory=paper_leader)
+    step_study: bool = False
 
     def __post_init__(self) -> None:
         check_scheme(self.scheme)
@@ -110,7 +111,8 @@ OPEN_CHOICES: dict[str, str] = {
 @dataclass(frozen=True)
 class PaperRun:
     """The outputs of :func:`run_paper`: the closed loops (with and without observer, and the
-    literal loop without limits), the Figure 7 sweep, and the wall time."""
+    literal loop without limits), the Figure 7 sweep, the wall time, and with
+    ``setup.step_study`` the closed loop (with observer) again at twice the step."""
 
     setup: PaperSetup
     with_observer: ClosedLoopResult
@@ -118,6 +120,7 @@ class PaperRun:
     without_limits: ClosedLoopResult
     sweep: list[SweepRow]
     wall_time_s: float
+    double_step: ClosedLoopResult | None = None
 
 
 def run_paper(setup: PaperSetup = PaperSetup(),
@@ -149,6 +152,15 @@ def run_paper(setup: PaperSetup = PaperSetup(),
             dt_s=setup.dt_s, disturbance=paper_disturbance, attitude_gains=setup.attitude,
             observer_gains=setup.observer, yaw=setup.yaw_rad, scheme=setup.scheme,
             differentiator_tc_s=setup.differentiator_tc_s, record_every=2)
+    double_step = None
+    if setup.step_study:
+        say(f"step study: closed loop again at dt = {2 * setup.dt_s:g} s")
+        double_step = simulate_closed_loop(
+            PAPER_INITIAL_POSITIONS_M, PAPER_GRAPH, PAPER_OFFSETS_M, setup.leader,
+            setup.consensus, setup.limits, params=setup.params, duration_s=setup.duration_s,
+            dt_s=2 * setup.dt_s, disturbance=paper_disturbance, attitude_gains=setup.attitude,
+            observer_gains=setup.observer, yaw=setup.yaw_rad, scheme=setup.scheme,
+            differentiator_tc_s=setup.differentiator_tc_s)
     say(f"Figure 7 sweep: {len(setup.sweep_initial_sums_m)} values of X(0), schemes "
         f"{', '.join(setup.sweep_schemes)}")
     sweep = convergence_sweep(
@@ -158,7 +170,7 @@ def run_paper(setup: PaperSetup = PaperSetup(),
         progress=lambda scheme: say(f"  sweep: {scheme}"))
     return PaperRun(setup, select_vehicles(both, np.arange(n)),
                     select_vehicles(both, np.arange(n, 2 * n)), literal, sweep,
-                    time.perf_counter() - started)
+                    time.perf_counter() - started, double_step)
 
 
 def observer_rate_bounds(params: QuadrotorParams) -> np.ndarray:

@@ -43,6 +43,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         metavar="SECONDS",
                         help="longest simulated time of each Figure 7 run "
                              f"(default {_DEFAULTS.sweep_duration_s:g})")
+    parser.add_argument("--step-study", action="store_true",
+                        help="also fly the closed loop at twice --dt and report both error floors")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -68,7 +70,7 @@ def setup_from_args(args: argparse.Namespace) -> PaperSetup:
         raise UsageError(f"--sweep-points must be >= 2, got {args.sweep_points}")
     return dataclasses.replace(
         _DEFAULTS, dt_s=dt, duration_s=duration, scheme=args.scheme, sweep_dt_s=sweep_dt,
-        sweep_duration_s=sweep_duration,
+        sweep_duration_s=sweep_duration, step_study=args.step_study,
         sweep_initial_sums_m=tuple(float(v) for v in np.geomspace(1.0, 1e4, args.sweep_points)))
 
 

@@ -105,6 +105,9 @@ def results_dict(run: PaperRun) -> dict[str, Any]:
                                                    row.convergence_times_s.items()},
                       "ratio_finite_over_fixed": sweep_ratio(row)} for row in run.sweep],
         },
+        "step_study": None if run.double_step is None else [
+            {"dt_s": setup.dt_s, **closed_loop_summary(run.with_observer)},
+            {"dt_s": 2 * setup.dt_s, **closed_loop_summary(run.double_step)}],
         "wall_time_s": run.wall_time_s,
     })
     return results
@@ -177,6 +180,13 @@ def results_markdown(results: dict[str, Any]) -> str:
         lines.append(f"| {row['X0_m']:.4g} | "
                      + " | ".join(_seconds(row[f"{s}_s"]) for s in schemes)
                      + f" | {'—' if ratio is None else f'{ratio:.2f}'} |")
+    if results["step_study"]:
+        lines += ["", "## Step study: the error floor against the step", "",
+                  "| dt | stays < 1e-2 m from | stays < 1e-3 m from | steady-state max |",
+                  "| --- | --- | --- | --- |"]
+        lines += [f"| {row['dt_s']:g} s | {_seconds(row['convergence_time_s']['0.01'])} | "
+                  f"{_seconds(row['convergence_time_s']['0.001'])} | "
+                  f"{row['steady_state_max_error_m']:.3g} m |" for row in results["step_study"]]
     lines += ["", "## Limits (applied to μ before (23))", "",
               f"- tilt ≤ {limits['max_tilt_deg']:.1f}°",
               f"- |μ + g e_z| ≤ {limits['max_accel_mps2 (ceiling on |μ + g e_z| = T/m)']:.2f} m/s²",

@@ -166,7 +166,8 @@ def test_cli_bad_arguments_exit_2_with_one_line(tmp_path: Path,
 
 def test_cli_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["paper", "--out", str(tmp_path), "--duration", "6", "--dt", "2e-3",
-                 "--sweep-points", "3", "--sweep-dt", "5e-3", "--sweep-duration", "12"])
+                 "--sweep-points", "3", "--sweep-dt", "5e-3", "--sweep-duration", "12",
+                 "--step-study"])
     assert code == 0
     captured = capsys.readouterr()
     assert "closed loop" in captured.err and "sweep" in captured.err
@@ -185,5 +186,7 @@ def test_cli_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert results["closed_loop_without_limits"]["diverged_at_s"] is not None
     assert [row["axis"] for row in results["observer"]["axes"]] == ["roll", "pitch", "yaw"]
     assert results["closed_loop_with_observer"]["max_error_at_start_m"] > 5.0
+    assert [row["dt_s"] for row in results["step_study"]] == [2e-3, 4e-3]
     markdown = (tmp_path / "results.md").read_text()
     assert "Figure 7" in markdown and "bound (25)" in markdown and "not reached" in markdown
+    assert "Step study" in markdown
