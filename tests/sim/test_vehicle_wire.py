@@ -225,3 +225,23 @@ def test_lockstep_holds_time_while_a_streaming_client_is_briefly_silent() -> Non
         assert after.time_boot_ms - before.time_boot_ms == 20
         assert client.heartbeat().custom_mode == OFFBOARD
         client.close()
+
+
+def test_position_setpoints_take_off_hold_and_move_north() -> None:
+    with running_swarm(lockstep=True, initial_positions_enu=[[3.0, 4.0, 0.0]]) as (thread, port):
+        client = Client(port)
+        client.heartbeat()
+        client.set_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000)
+        fly_for(client, 0.2, lambda: client.send_position(0.0, 0.0, -2.0))
+        assert client.command_acks(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0, count=2) == [0, 0]
+        assert client.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
+        hover = fly_for(client, 4.0, lambda: client.send_position(0.0, 0.0, -2.0))
+        assert hover.z == pytest.approx(-2.0, abs=0.1) and abs(hover.vz) < 0.1
+        moved = fly_for(client, 5.0, lambda: client.send_position(1.0, 0.0, -2.0, yaw=0.0))
+        assert moved.x == pytest.approx(1.0, abs=0.15) and moved.y == pytest.approx(0.0, abs=0.15)
+        assert moved.z == pytest.approx(-2.0, abs=0.15)
+        truth = thread.call(thread.swarm.true_positions_enu)[0]
+        assert truth == pytest.approx([3.0 + moved.y, 4.0 + moved.x, -moved.z], abs=0.05)
+        target = client.wait("POSITION_TARGET_LOCAL_NED")
+        assert (target.x, target.y, target.z) == pytest.approx((1.0, 0.0, -2.0), abs=1e-4)
+        client.close()
