@@ -120,3 +120,18 @@ def test_a_vehicle_whose_mode_another_client_changes_is_never_commanded_again(ch
         assert ours_after == [], (name, ours_after[:5])
         assert any(m.get_srcSystem() == SUPERVISOR_SYSTEM_ID and m.get_type() == "SET_ATTITUDE_TARGET"
                    for m in messages[:changed])
+
+
+def test_crossing_a_safety_limit_lands_the_formation(children, tmp_path: Path) -> None:
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3)
+    run_dir = tmp_path / "run"
+    config = write_config(tmp_path, base, duration_s=30.0, leader_altitude_m=2.0)
+    config.write_text(config.read_text().replace("max_speed_mps = 12.0", "max_speed_mps = 1.5"))
+    code, stderr = finish(start_flight(children, config, run_dir))
+    assert code == 1, stderr[-2000:]
+    summary = run_summary(run_dir)
+    assert summary["failure"].startswith("safety: ") and "faster than 1.5 m/s" in summary["failure"]
+    assert [phase for phase, _ in summary["phases"]][-3:] == ["formation", "land", "done"]
+    for name, vehicle in summary["vehicles"].items():
+        assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)

@@ -187,6 +187,7 @@ class Sequencer:
         if not self.record.phases:
             self._enter(Phase.CONNECT, now_s)
         self._watch_health(now_s)
+        self._watch_safety(now_s)
         if self.stop_reason and self.phase not in (Phase.LAND, Phase.DONE):
             self._begin_landing(now_s)
         handler = {
@@ -234,6 +235,33 @@ class Sequencer:
                     self._leave(i, Role.LANDED, "disarmed", now_s)
                 elif track.seen_land and mode.mode is not FlightMode.LAND:
                     self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing", now_s)
+
+    def _watch_safety(self, now_s: float) -> None:
+        """The config's safety limits on every commanded vehicle once it flies; crossing one
+        lands the formation (the minimum altitude only from the formation phase on)."""
+        if self.phase not in (Phase.TAKEOFF, Phase.FORMATION) or self.stop_reason:
+            return
+        commanded = self._indices(Role.COMMANDED)
+        if commanded.size == 0:
+            return
+        safety = self.config.safety
+        positions = self.state.positions_enu()[commanded]
+        speeds = np.linalg.norm(self.state.velocities_enu()[commanded], axis=1)
+        euler = self.state.euler_enu()[commanded]
+        tilts = np.arccos(np.clip(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), -1.0, 1.0))
+        low, high = np.asarray(safety.geofence_min_m), np.asarray(safety.geofence_max_m)
+        checks = [
+            (np.any((positions < low) | (positions > high), axis=1), "left the geofence"),
+            (speeds > safety.max_speed_mps, f"faster than {safety.max_speed_mps:g} m/s"),
+            (tilts > safety.max_tilt_rad, f"tilted beyond {math.degrees(safety.max_tilt_rad):g}°"),
+        ]
+        if self.phase is Phase.FORMATION:
+            checks.append((positions[:, 2] < safety.min_altitude_m, f"below {safety.min_altitude_m:g} m"))
+        for crossed, what in checks:
+            if crossed.any():
+                names = ", ".join(self.config.vehicles[i].name for i in commanded[crossed])
+                self._fail(f"safety: {names} {what}", now_s)
+                return
 
     def abort(self, reason: str, now_s: float) -> None:
         """A failure outside the sequence (e.g. an error in the tick): land what we command."""
