@@ -6,6 +6,7 @@ the config file and the field, like every other config error.
 from __future__ import annotations
 
 import errno
+import math
 import socket
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -13,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ftf_offboard.errors import UsageError
+from ftf_offboard.laws.thrust import STANDARD_GRAVITY_MPS2
 from ftf_offboard.mavlink.connection import ConnectionSpec
 
 if TYPE_CHECKING:
@@ -32,7 +34,8 @@ def check_plan_fits_safety(config: FlightConfig) -> None:
     - the takeoff altitude inside the geofence's z range and at least the minimum altitude;
     - each configured local origin, climbed to the takeoff altitude, inside the geofence;
     - the formation's targets p_d(t) + Δ_i − Δ̄ inside the geofence and above the minimum
-      altitude, and the leader slower than the maximum speed, sampled over the flight
+      altitude, the leader slower than the maximum speed and its acceleration p̈_d within
+      every vehicle's acceleration limits, sampled over the flight
       (:data:`PLAN_SAMPLES_PER_S`, at most :data:`MAX_PLAN_SAMPLES` samples, the end included).
     """
     safety, where = config.safety, f"{config.source}"
@@ -57,7 +60,8 @@ def check_plan_fits_safety(config: FlightConfig) -> None:
     centred = config.offsets - config.offsets.mean(axis=0)
     samples = min(int(horizon * PLAN_SAMPLES_PER_S), MAX_PLAN_SAMPLES) + 2
     for t in np.linspace(0.0, horizon, samples):
-        position, velocity, _ = config.leader.sample(float(t))
+        position, velocity, acceleration = config.leader.sample(float(t))
+        _check_leader_acceleration_is_flyable(config, float(t), acceleration)
         speed = float(np.linalg.norm(velocity))
         if speed > safety.max_speed_mps:
             raise UsageError(
@@ -76,6 +80,25 @@ def check_plan_fits_safety(config: FlightConfig) -> None:
             raise UsageError(
                 f"{where}: leader: the formation goes below safety.min_altitude_m = "
                 f"{safety.min_altitude_m:g} at t = {t:.1f} s"
+            )
+
+
+def _check_leader_acceleration_is_flyable(config: FlightConfig, t: float, acceleration: np.ndarray) -> None:
+    """p̈_d itself must fit every vehicle's acceleration limits: once in formation each vehicle
+    needs μ_i = p̈_d, so a leader beyond them can never be followed without saturating."""
+    force = acceleration + np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
+    tilt = math.atan2(math.hypot(force[0], force[1]), force[2])
+    magnitude = float(np.linalg.norm(force))
+    for vehicle in config.vehicles:
+        limits = vehicle.actuator_limits
+        too_steep, too_strong = tilt > limits.max_tilt_rad, magnitude > limits.max_accel_mps2
+        if too_steep or too_strong or force[2] < limits.min_vertical_accel_mps2:
+            raise UsageError(
+                f"{config.source}: leader: at t = {t:.1f} s the leader accelerates at "
+                f"{(np.round(acceleration, 2) + 0.0).tolist()} m/s² (tilt {math.degrees(tilt):.1f}°, "
+                f"|μ+g| {magnitude:.3g} m/s²), beyond the limits of vehicle {vehicle.name!r} "
+                f"(tilt {math.degrees(limits.max_tilt_rad):.1f}°, |μ+g| {limits.max_accel_mps2:.3g} m/s², "
+                f"μz+g ≥ {limits.min_vertical_accel_mps2:.3g} m/s²)"
             )
 
 
