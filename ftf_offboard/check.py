@@ -62,10 +62,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--horizon: expected a number in (0, {MAX_HORIZON_S:g}], got {args.horizon:g}")
     config = load_config(args.config, probe_ports=not args.offline)
     probed = "not checked (--offline)" if args.offline else "udpin ports free, serial devices present"
-    for line in report_lines(config, threshold_m=args.threshold, horizon_s=args.horizon):
+    for line in report_lines(config, threshold_m=args.threshold, horizon_s=args.horizon, connections=probed):
         print(line)
-        if line.endswith(": valid"):
-            print(f"connections: {probed}")
     return 0
 
 
@@ -247,9 +245,10 @@ def _settling_lines(config: FlightConfig, threshold_m: float, horizon_s: float) 
 
 
 def report_lines(config: FlightConfig, threshold_m: float = DEFAULT_THRESHOLD_M,
-                 horizon_s: float = DEFAULT_HORIZON_S) -> Iterator[str]:
-    """The whole ``check`` report, line by line."""
+                 horizon_s: float = DEFAULT_HORIZON_S, connections: str = "not checked") -> Iterator[str]:
+    """The whole ``check`` report, line by line; ``connections`` says what was probed."""
     yield f"{config.source}: valid"
+    yield f"connections: {connections}"
     yield from _vehicle_lines(config)
     yield from _graph_lines(config)
     yield from _formation_lines(config)
