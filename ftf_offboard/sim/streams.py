@@ -15,6 +15,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 MIN_INTERVAL_US = 1_000
 """No stream runs faster than 1 kHz."""
+MAX_INTERVAL_US = 2**31 - 1
+"""The longest interval MESSAGE_INTERVAL (int32 µs) can report, about 36 minutes."""
 
 ONBOARD_RATES_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -94,7 +96,7 @@ class StreamSchedule:
             return True
         if interval_us == 0:
             interval_us = self._defaults_us.get(msg_id, _interval_us(ONBOARD_RATES_HZ[msg_id]))
-        self._schedule(msg_id, max(MIN_INTERVAL_US, interval_us), now_us)
+        self._schedule(msg_id, min(max(MIN_INTERVAL_US, interval_us), MAX_INTERVAL_US), now_us)
         return True
 
     def interval_us(self, msg_id: int) -> int:

@@ -47,6 +47,8 @@ _POS_IGNORE_VELOCITY = (8, 16, 32)
 _POS_IGNORE_ACCELERATION = (64, 128, 256)
 _POS_FORCE_SET = 512
 _POS_IGNORE_YAW = 1024
+_MAX_MESSAGE_ID = 0xFFFF
+"""MESSAGE_INTERVAL carries a 16-bit message id (no larger id is defined in the dialect)."""
 _FTP_HEADER_BYTES = 12
 _FTP_OPCODE_OPEN_FILE_RO = 4
 _FTP_OPCODE_NAK = 129
@@ -236,6 +238,8 @@ class Vehicle:
             result = ACCEPTED if ok else UNSUPPORTED
         elif command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             msg_id = _finite_int(p[0])
+            if msg_id is not None and not 0 <= msg_id <= _MAX_MESSAGE_ID:
+                msg_id = None
             result = ACCEPTED if msg_id is not None else DENIED
             self._ack(link, addr, message, command, result)
             if msg_id is not None:

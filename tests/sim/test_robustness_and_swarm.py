@@ -137,3 +137,58 @@ def test_single_target_port_and_gcs_link_carry_every_vehicle() -> None:
         gcs.close()
     finally:
         thread.stop()
+
+
+def _odd_message(rng: random.Random, message_class: type) -> object | None:
+    """A well-formed message of ``message_class`` with extreme field values (NaN, ±inf, limits)."""
+    floats = [0.0, 1.0, -1.0, 0.5, 1e30, -1e30, float("nan"), float("inf"), 176.0, 400.0, 511.0, 512.0,
+              510.0, 148.0, 242.0, 32.0, 6.0, 4.0, 3.0, 21196.0, 129.0, 65536.0]
+    args: list[object] = []
+    for name, kind, length in zip(message_class.fieldnames, message_class.fieldtypes,  # type: ignore[attr-defined]
+                                  message_class.array_lengths):  # type: ignore[attr-defined]
+        if name == "target_system":
+            args.append(rng.choice([1, 1, 0, 2]))
+        elif name == "command":
+            args.append(rng.choice([176, 400, 511, 512, 510, 520, 21, 22, 20, 31999]))
+        elif kind == "char":
+            args.append(rng.choice([b"MPC_THR_HOVER", b"", b"\xff\xfe", b"MAV_SYS_ID"]))
+        elif length:
+            args.append([rng.choice(floats) if kind.startswith("float") else rng.randrange(256) for _ in range(length)])
+        elif kind.startswith(("float", "double")):
+            args.append(rng.choice(floats))
+        else:
+            bits = int("".join(c for c in kind if c.isdigit()) or 8)
+            low, high = (0, 2**bits - 1) if kind.startswith("uint") else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
+            args.append(rng.choice([low, high, 0, 1, 6, 3, rng.randint(low, high)]))
+    try:
+        message = message_class(*args)
+        frame = message.pack(mavlink.MAVLink(None, srcSystem=245, srcComponent=190))
+    except Exception:  # noqa: BLE001 - values the wire cannot carry are not sent
+        return None
+    return mavlink.MAVLink(None).parse_buffer(frame)[0]
+
+
+def test_extreme_field_values_never_raise() -> None:
+    from ftf_offboard.sim import Swarm, SwarmOptions
+    from ftf_offboard.sim.vehicle import _HANDLERS
+
+    async def run() -> dict[str, int]:
+        base = free_udp_port_block(2)
+        swarm = Swarm(SwarmOptions(target_base_port=base, bind_base_port=base + 1))
+        await swarm.start(run_clock=False)
+        try:
+            vehicle, rng = swarm.vehicles[0], random.Random(7)
+            for n in range(4000):
+                message = _odd_message(rng, mavlink.mavlink_map[rng.choice(sorted(_HANDLERS))])
+                if message is not None:
+                    vehicle.handle(vehicle.links[0], message, ("127.0.0.1", base))
+                if n % 100 == 0:
+                    swarm.advance(0.02)
+            return swarm.counters(0)
+        finally:
+            await swarm.stop()
+
+    import asyncio
+
+    counters = asyncio.run(run())
+    assert counters["invalid"] > 0 and counters["other_system"] > 0 and counters["commands"] > 0
