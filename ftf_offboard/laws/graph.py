@@ -8,7 +8,7 @@ O(n²): about 150 ms per evaluation at n = 1000.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,6 +30,8 @@ class Graph:
     edges_j: np.ndarray
     weights: np.ndarray
     pins: np.ndarray
+    _scatter_index: np.ndarray = field(init=False, repr=False)
+    _flat_index_by_columns: dict[int, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         edges_i = np.asarray(self.edges_i, dtype=np.intp).reshape(-1)
