@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftf_offboard.bus.bridge import BrokerAddress, parse_broker_url
+from ftf_offboard.bus.bridge_address import BrokerAddress, parse_broker_url
 from ftf_offboard.bus.topics import Topics
 from ftf_offboard.config_fields import NON_NEGATIVE, POSITIVE, UNIT_OPEN, Range, Table
 from ftf_offboard.errors import UsageError
