@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import signal
+import sys
 
 from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
@@ -105,7 +106,7 @@ def options_from_args(args: argparse.Namespace) -> SwarmOptions:
     return options
 
 
-async def _serve(options: SwarmOptions) -> None:
+async def _serve(options: SwarmOptions) -> int:
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -122,10 +123,17 @@ async def _serve(options: SwarmOptions) -> None:
             + (", lockstep" if options.lockstep else f", speed {options.speed:g}"),
             flush=True,
         )
-        await stop.wait()
+        stopped = asyncio.ensure_future(stop.wait())
+        failed = asyncio.ensure_future(swarm.wait_failed())
+        await asyncio.wait({stopped, failed}, return_when=asyncio.FIRST_COMPLETED)
+        stopped.cancel()
+        if failed.done():
+            print(f"ftf-offboard: error: simulator stopped: {failed.result()!r}", file=sys.stderr)
+            return 1
+        failed.cancel()
+        return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the swarm until SIGINT/SIGTERM; 0 on a clean stop."""
-    asyncio.run(_serve(options_from_args(args)))
-    return 0
+    """Run the swarm until SIGINT/SIGTERM; 0 on a clean stop, 1 if the simulator itself failed."""
+    return asyncio.run(_serve(options_from_args(args)))

@@ -150,6 +150,7 @@ class Swarm:
         ]
         self._period_us = round(options.lockstep_period_s * MICROSECONDS_PER_SECOND)
         self._task: asyncio.Task[None] | None = None
+        self._failure: BaseException | None = None
         self._endpoints: list[MavlinkEndpoint] = []
 
     async def __aenter__(self) -> Swarm:
@@ -204,15 +205,27 @@ class Swarm:
         vehicle.links.append(link)
 
     async def stop(self) -> None:
-        """Stop the clock and close every socket."""
+        """Stop the clock and close every socket (a clock failure is left in :attr:`failure`)."""
         if self._task is not None:
             self._task.cancel()
-            try:
-                await self._task
-            except asyncio.CancelledError:
-                pass
+            await asyncio.wait({self._task})
+            if not self._task.cancelled():
+                self._failure = self._task.exception()
             self._task = None
         await self._close_endpoints()
+
+    async def wait_failed(self) -> BaseException:
+        """Return only if the clock task dies (a bug, never bad input): its exception."""
+        if self._task is None:
+            raise RuntimeError("the clock is not running")
+        await asyncio.wait({self._task})
+        error = self._task.exception() if not self._task.cancelled() else None
+        return error if error is not None else RuntimeError("the simulator clock stopped")
+
+    @property
+    def failure(self) -> BaseException | None:
+        """The exception that stopped the clock task, if one did."""
+        return self._failure
 
     async def _close_endpoints(self) -> None:
         for endpoint in self._endpoints:

@@ -123,11 +123,11 @@ def capture_snapshot(
         euler_ned=euler_ned.tolist(),
         rates_frd=flu_to_frd(rates_flu).tolist(),
         quaternion=attitude_quaternion_ned(euler_enu).tolist(),
-        lat_e7=np.round(lat * 1e7).astype(np.int64).tolist(),
-        lon_e7=np.round(lon * 1e7).astype(np.int64).tolist(),
+        lat_e7=np.nan_to_num(np.round(lat * 1e7)).astype(np.int64).tolist(),
+        lon_e7=np.nan_to_num(np.round(lon * 1e7)).astype(np.int64).tolist(),
         alt_m=alt.tolist(),
         relative_alt_m=(positions_enu[:, 2] - origins_enu[:, 2]).tolist(),
-        heading_cdeg=(np.round(heading_deg * 100.0).astype(np.int64) % 36000).tolist(),
+        heading_cdeg=(np.nan_to_num(np.round(heading_deg * 100.0)).astype(np.int64) % 36000).tolist(),
         target_quaternion=attitude_quaternion_ned(target_euler_enu).tolist(),
         target_thrust=np.clip(target_thrust, 0.0, 1.0).tolist(),
         target_position_ned=enu_to_ned(target_position_enu - origins_enu).tolist(),
@@ -136,6 +136,18 @@ def capture_snapshot(
 
 
 Builder = Callable[["Vehicle", FleetSnapshot], Any]
+
+_INT16 = (-(2**15), 2**15 - 1)
+_UINT16 = (0, 2**16 - 1)
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+def _wire_int(value: float, bounds: tuple[int, int]) -> int:
+    """``round(value)`` clamped into an integer field's range (NaN → 0), so no state, however
+    odd, can make a message unpackable and stop the telemetry."""
+    if not math.isfinite(value):
+        return 0 if math.isnan(value) else (bounds[1] if value > 0 else bounds[0])
+    return min(max(round(value), bounds[0]), bounds[1])
 
 
 def heartbeat(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
@@ -185,8 +197,9 @@ def global_position_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     i = vehicle.index
     vx, vy, vz = snap.velocity_ned[i]
     return mavlink.MAVLink_global_position_int_message(
-        snap.time_boot_ms, snap.lat_e7[i], snap.lon_e7[i], round(snap.alt_m[i] * 1000.0),
-        round(snap.relative_alt_m[i] * 1000.0), round(vx * 100.0), round(vy * 100.0), round(vz * 100.0),
+        snap.time_boot_ms, snap.lat_e7[i], snap.lon_e7[i], _wire_int(snap.alt_m[i] * 1000.0, _INT32),
+        _wire_int(snap.relative_alt_m[i] * 1000.0, _INT32), _wire_int(vx * 100.0, _INT16),
+        _wire_int(vy * 100.0, _INT16), _wire_int(vz * 100.0, _INT16),
         snap.heading_cdeg[i],
     )
 
@@ -195,11 +208,12 @@ def gps_raw_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     """GPS_RAW_INT: a 3D fix with ten satellites at the true position."""
     i = vehicle.index
     vx, vy, _ = snap.velocity_ned[i]
-    ground_speed_cms = round(math.hypot(vx, vy) * 100.0)
-    course_cdeg = round(math.degrees(math.atan2(vy, vx)) % 360.0 * 100.0) % 36000
+    ground_speed_cms = _wire_int(math.hypot(vx, vy) * 100.0, _UINT16)
+    course_cdeg = _wire_int(math.degrees(math.atan2(vy, vx)) % 360.0 * 100.0, _UINT16) % 36000
+    alt_mm = _wire_int(snap.alt_m[i] * 1000.0, _INT32)
     return mavlink.MAVLink_gps_raw_int_message(
-        snap.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, snap.lat_e7[i], snap.lon_e7[i], round(snap.alt_m[i] * 1000.0),
-        80, 120, ground_speed_cms, course_cdeg, 10, round(snap.alt_m[i] * 1000.0), 500, 800, 100, 0, 0,
+        snap.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, snap.lat_e7[i], snap.lon_e7[i], alt_mm,
+        80, 120, ground_speed_cms, course_cdeg, 10, alt_mm, 500, 800, 100, 0, 0,
     )
 
 
@@ -221,7 +235,7 @@ def vfr_hud(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     i = vehicle.index
     vx, vy, vz = snap.velocity_ned[i]
     speed = math.hypot(vx, vy)
-    throttle = round(100.0 * vehicle.applied_thrust()) if vehicle.commander.armed else 0
+    throttle = _wire_int(100.0 * vehicle.applied_thrust(), _UINT16) if vehicle.commander.armed else 0
     return mavlink.MAVLink_vfr_hud_message(speed, speed, snap.heading_cdeg[i] // 100, throttle, snap.alt_m[i], -vz)
 
 
