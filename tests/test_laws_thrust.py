@@ -109,3 +109,11 @@ def test_limits_are_respected(mu: np.ndarray, tilt: float, ceiling: float,
     assert np.all(np.abs(pitch) < math.pi / 2)
     again = limit_acceleration(specific - [0.0, 0.0, G], limits)
     assert np.allclose(again, specific - [0.0, 0.0, G])
+
+
+def test_per_vehicle_yaw_and_mass() -> None:
+    mu = np.array([[G, 0.0, 0.0], [G, 0.0, 0.0]])
+    thrust, roll, pitch = thrust_attitude(mu, np.array([0.0, math.pi / 2]), np.array([1.0, 2.0]))
+    assert np.allclose(thrust, [G * math.sqrt(2), 2 * G * math.sqrt(2)])
+    assert np.allclose(pitch, [math.pi / 4, 0.0], atol=1e-12)
+    assert np.allclose(roll, [0.0, math.pi / 4])

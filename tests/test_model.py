@@ -89,3 +89,13 @@ def test_convergence_time_cases() -> None:
     assert convergence_time([], [], 1.0) is None
     with pytest.raises(ValueError, match="1-D"):
         convergence_time(times, [1.0], 1.0)
+
+
+def test_per_vehicle_parameters() -> None:
+    params = QuadrotorParams(mass=np.array([0.5, 1.0]), inertia=np.array([[0.002] * 3, [0.004] * 3]),
+                             arm_length=np.array([0.25, 0.5]), yaw_coefficient=2.0)
+    hover = position_acceleration(np.array([0.5 * 9.81, 1.0 * 9.81]), np.zeros((2, 3)),
+                                  params.mass)
+    assert np.allclose(hover, 0.0)
+    accel = angular_acceleration(np.ones((2, 3)), np.zeros(3), params)
+    assert np.allclose(accel, [[125.0, 125.0, 1000.0], [125.0, 125.0, 500.0]])

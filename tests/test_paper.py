@@ -190,3 +190,13 @@ def test_cli_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[s
     markdown = (tmp_path / "results.md").read_text()
     assert "Figure 7" in markdown and "bound (25)" in markdown and "not reached" in markdown
     assert "Step study" in markdown
+
+
+def test_record_every_keeps_first_and_last_and_initial_velocities_are_used() -> None:
+    still = _section4(COARSE_STEP_S, 0.05, record_every=7)
+    moving = _section4(COARSE_STEP_S, 0.05, record_every=7,
+                       initial_velocities=np.tile([1.0, 0.0, 0.0], (3, 1)))
+    assert still.times[0] == 0.0 and still.times[-1] == pytest.approx(0.05)
+    assert np.allclose(np.diff(still.times[:-1]), 7 * COARSE_STEP_S)
+    assert np.allclose(moving.velocities[0, :, 0], 1.0)
+    assert np.all(moving.positions[-1, :, 0] > still.positions[-1, :, 0])
