@@ -16,6 +16,7 @@ from ftf_offboard.laws import (
     observer_settling_bound,
     observer_step,
 )
+from ftf_offboard.metrics import convergence_time
 from ftf_offboard.model import paper_disturbance
 
 INERTIA = np.array([0.0020, 0.0022, 0.0030])
@@ -126,3 +127,26 @@ def test_attitude_gains_validation_and_exponents() -> None:
     assert np.isclose(AttitudeGains().beta2, 6 / 7)
     with pytest.raises(ValueError, match="beta1_prime"):
         AttitudeGains(beta1_prime=0.9)
+
+
+def test_observer_settles_within_bound_from_any_initial_rate_error() -> None:
+    """Fixed time in σ1(0): rate errors of 1, 100 and 1e4 rad/s all settle before (25)."""
+    gains = ObserverGains()
+    dt = 5e-4
+    rate_bounds = np.array([0.003 * 0.8, 0.002 * 1.5, 0.005 * 0.5]) / INERTIA
+    bounds = np.array([observer_settling_bound(gains, bound) for bound in rate_bounds])
+    rate = np.zeros((3, 3))
+    rate_estimate = rate - np.array([1.0, 1e2, 1e4])[:, None]
+    dist_estimate = np.zeros((3, 3))
+    times = np.arange(int((bounds.max() + 1.0) / dt)) * dt
+    errors = np.empty((times.size, 3, 3))
+    for k, t in enumerate(times):
+        true_disturbance = paper_disturbance(t) / INERTIA
+        errors[k] = np.abs(true_disturbance - dist_estimate)
+        rate_estimate, dist_estimate = observer_step(rate, rate_estimate, dist_estimate,
+                                                     np.zeros((3, 3)), gains, dt)
+        rate = rate + dt * true_disturbance
+    for start in range(3):
+        for axis in range(3):
+            settled = convergence_time(times, errors[:, start, axis], 1e-2)
+            assert settled is not None and settled < bounds[axis], (start, axis, settled)
