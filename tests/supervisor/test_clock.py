@@ -52,6 +52,7 @@ def test_with_every_link_silent_time_falls_back_to_the_wall() -> None:
     async def scenario() -> float:
         clock = VehicleClock(1, max_wait_wall_s=0.01, silence_wall_s=0.02)
         clock.observe(0, 3.0)
-        return await clock.wait_until(3.05, [0])
+        start = clock.now()
+        return await clock.wait_until(start + 0.05, [0]) - start
 
-    assert asyncio.run(scenario()) >= 3.05 - 1e-9
+    assert asyncio.run(scenario()) >= 0.05 - 1e-9
