@@ -219,7 +219,9 @@ def simulate_closed_loop(
             mu_limited = mu if limits is None else limit_acceleration(mu, limits, params.g)
             thrust, roll_desired, pitch_desired = thrust_attitude(mu_limited, yaw_desired,
                                                                   params.mass, params.g)
-            attitude_desired = np.column_stack([roll_desired, pitch_desired, yaw_desired])
+            attitude_desired = np.empty((n, 3))
+            attitude_desired[:, 0], attitude_desired[:, 1] = roll_desired, pitch_desired
+            attitude_desired[:, 2] = yaw_desired
             next_tick_s += period
         if first_filter is None:
             first_filter = attitude_desired.copy()

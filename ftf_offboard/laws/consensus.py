@@ -53,6 +53,12 @@ class ConsensusGains:
         return 2.0 * self.alpha1_prime / (1.0 + self.alpha1_prime)
 
     @cached_property
+    def gain_columns(self) -> tuple[np.ndarray, np.ndarray]:
+        """kp and kd as ``(1, 1)`` or ``(n, 1)`` columns, ready to scale ``(n, 3)`` sums."""
+        return (np.asarray(self.kp, dtype=float).reshape(-1, 1),
+                np.asarray(self.kd, dtype=float).reshape(-1, 1))
+
+    @cached_property
     def column_exponents(self) -> tuple[np.ndarray, np.ndarray]:
         """``(6,)`` exponents (α1 ×3, α2 ×3) and (α1' ×3, α2' ×3) for the columns of [e, ė]."""
         return (np.repeat([self.alpha1, self.alpha2], 3),
@@ -118,7 +124,6 @@ def consensus_acceleration(positions: ArrayLike, velocities: ArrayLike, graph: G
         terms += sig(stacked, exponents)
     edge_count = graph.edges_i.size
     sums = graph.neighbour_sum(terms[:edge_count]) + graph.pins[:, None] * terms[edge_count:]
-    kp = np.reshape(gains.kp, (-1, 1))
-    kd = np.reshape(gains.kd, (-1, 1))
+    kp, kd = gains.gain_columns
     return (-kp * sums[:, :3] - kd * sums[:, 3:]
             + np.asarray(leader_acceleration, dtype=float))
