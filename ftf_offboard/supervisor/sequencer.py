@@ -228,13 +228,12 @@ class Sequencer:
                     track.seen_external = True
                 elif track.seen_external:
                     self._leave(i, Role.PILOT, f"mode changed to {mode.label} by someone else", now_s)
-            else:
-                if mode.mode is FlightMode.LAND:
-                    track.seen_land = True
-                if not mode.armed:
-                    self._leave(i, Role.LANDED, "disarmed", now_s)
-                elif track.seen_land and mode.mode is not FlightMode.LAND:
-                    self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing", now_s)
+            elif not mode.armed:
+                self._leave(i, Role.LANDED, "disarmed", now_s)
+            elif mode.mode is FlightMode.LAND:
+                track.seen_land = True
+            elif track.seen_land or mode.mode is not FlightMode.EXTERNAL:
+                self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing", now_s)
 
     def _watch_safety(self, now_s: float) -> None:
         """The config's safety limits on every commanded vehicle once it flies; crossing one
