@@ -102,11 +102,13 @@ class Client:
     def close(self) -> None:
         self.connection.close()
 
-    def recv(self, timeout: float = 0.5) -> Any:
-        message = self.connection.recv_match(blocking=True, timeout=timeout)
+    def _note(self, message: Any) -> Any:
         if message is not None and message.get_srcSystem() == self.target_system:
             self.last[message.get_type()] = message
         return message
+
+    def recv(self, timeout: float = 0.5) -> Any:
+        return self._note(self.connection.recv_match(blocking=True, timeout=timeout))
 
     def wait(self, kind: str | list[str], timeout: float = 5.0, condition: Callable[[Any], bool] | None = None) -> Any:
         kinds = [kind] if isinstance(kind, str) else kind
@@ -119,7 +121,14 @@ class Client:
                 return message
         raise AssertionError(f"no {kinds} from system {self.target_system} within {timeout} s")
 
+    def drain(self) -> None:
+        """Read everything already queued on the socket: a client that was busy elsewhere has a
+        full receive buffer, in which the kernel would drop the answer it is about to ask for."""
+        while self._note(self.connection.recv_match(blocking=False)) is not None:
+            pass
+
     def command(self, command: int, *params: float, target_component: int = 1) -> None:
+        self.drain()
         p = list(params) + [math.nan] * (7 - len(params))
         self.mav.command_long_send(self.target_system, target_component, command, 0, *p)
 
