@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import signal
+import time
 from pathlib import Path
 
 from e2e_flights import (
@@ -135,3 +136,29 @@ def test_crossing_a_safety_limit_lands_the_formation(children, tmp_path: Path) -
     assert [phase for phase, _ in summary["phases"]][-3:] == ["formation", "land", "done"]
     for name, vehicle in summary["vehicles"].items():
         assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)
+
+
+def test_a_stalled_loop_stops_streaming_so_the_vehicles_own_failsafe_acts(children, tmp_path: Path) -> None:
+    """SIGSTOP the supervisor mid-flight: no setpoint is repeated, each vehicle's offboard-loss
+    failsafe takes it (PX4: POSCTL), and on resuming the supervisor commands none of them."""
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3)
+    run_dir = tmp_path / "run"
+    flight = start_flight(children, write_config(tmp_path, base, duration_s=60.0, leader_altitude_m=2.0), run_dir)
+    wait_for_rows(run_dir, in_formation, flight)
+    flight.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(3.0)   # the stall: longer than PX4's COM_OF_LOSS_T (1 s) plus one heartbeat
+    finally:
+        flight.send_signal(signal.SIGCONT)
+    code, stderr = finish(flight)
+    assert code == 1, stderr[-2000:]
+
+    summary = run_summary(run_dir)
+    for name, vehicle in summary["vehicles"].items():
+        assert vehicle["role"] == "pilot" and "POSCTL" in vehicle["reason"], (name, vehicle)
+        messages = tlog_messages(run_dir / f"{name}.tlog")
+        failsafe = next(k for k, m in enumerate(messages)
+                        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID
+                        and m.custom_mode == Px4Mode.POSCTL.custom_mode)
+        assert [m.get_type() for m in messages[failsafe:] if m.get_srcSystem() == SUPERVISOR_SYSTEM_ID] == []

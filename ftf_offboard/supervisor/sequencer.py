@@ -227,7 +227,7 @@ class Sequencer:
                 if mode.mode is FlightMode.EXTERNAL:
                     track.seen_external = True
                 elif track.seen_external:
-                    self._leave(i, Role.PILOT, f"mode changed to {mode.label} by someone else", now_s)
+                    self._leave(i, Role.PILOT, f"mode changed to {mode.label}, not by us (a pilot, a ground station or its own failsafe)", now_s)
             elif not mode.armed:
                 self._leave(i, Role.LANDED, "disarmed", now_s)
             elif mode.mode is FlightMode.LAND:
