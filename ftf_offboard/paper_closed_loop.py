@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -131,6 +131,29 @@ class _Recorder:
             **{name: value[:k] for name, value in self.vectors.items()})
 
 
+class _PositionCommand(NamedTuple):
+    """One evaluation of the position loop, held until the next: (10), limits, (23)."""
+
+    mu: np.ndarray
+    mu_limited: np.ndarray
+    thrust: np.ndarray
+    attitude: np.ndarray
+
+
+def _position_command(state: QuadState, leader: tuple[np.ndarray, np.ndarray, np.ndarray],
+                      graph: Graph, offsets: np.ndarray, gains: ConsensusGains, scheme: str,
+                      limits: ActuatorLimits | None, params: QuadrotorParams,
+                      yaw: np.ndarray) -> _PositionCommand:
+    """μ of (10), saturated by ``limits`` (unless ``None``), mapped by (23) to T_d and Θ_d."""
+    mu = consensus_acceleration(state.positions, state.velocities, graph, offsets, *leader,
+                                gains, scheme)
+    mu_limited = mu if limits is None else limit_acceleration(mu, limits, params.g)
+    thrust, roll, pitch = thrust_attitude(mu_limited, yaw, params.mass, params.g)
+    attitude = np.empty((len(yaw), 3))
+    attitude[:, 0], attitude[:, 1], attitude[:, 2] = roll, pitch, yaw
+    return _PositionCommand(mu, mu_limited, thrust, attitude)
+
+
 def _check_positive(name: str, value: float) -> float:
     """``value`` as a float if finite and > 0, else ValueError naming ``name``."""
     number = float(value)
@@ -172,7 +195,8 @@ def simulate_closed_loop(
     ``dt_s`` is the fixed step of the physics, the observer and the attitude loop;
     ``control_period_s`` (≥ ``dt_s``), when given, zero-order-holds T_d, φ_d, θ_d between
     evaluations of the position loop at t = 0, P, 2P, …, else it runs every step.
-    ``observer=False`` runs (27) with d̂' = 0; an ``(n,)`` bool array chooses per vehicle. ``disturbance`` d(t) in N·m (``None``: none).
+    ``observer=False`` runs (27) with d̂' = 0; an ``(n,)`` bool array chooses per vehicle.
+    ``disturbance`` d(t) in N·m (``None``: none).
     ``yaw`` ψ_d rad, scalar or ``(n,)``, held constant. ``record_every`` keeps every k-th step
     (the first and last step are always kept). ``progress`` is called with the completed
     fraction about every 10 %. Raises ValueError on bad arguments.
@@ -201,56 +225,52 @@ def simulate_closed_loop(
     inertia = np.atleast_2d(np.asarray(params.inertia, dtype=float))
     effectiveness = params.effectiveness()
     observed = np.broadcast_to(np.asarray(observer, dtype=bool), (n,))[:, None]
+    any_observed = bool(observed.any())
     rate_estimate = state.rates.copy()
     disturbance_estimate = np.zeros((n, 3))
-    recorder = _Recorder(steps // int(record_every) + 2, n)
-    next_tick_s = 0.0
-    first_filter: np.ndarray | None = None
-    second_filter = np.zeros((n, 3))
+    every = int(record_every)
+    recorder = _Recorder(steps // every + 2, n)
+    command = _position_command(state, trajectory.sample(0.0), graph, offsets_array, gains,
+                                scheme, limits, params, yaw_desired)
+    next_tick_s = period
+    attitude_filter = command.attitude.copy()
+    rate_filter = np.zeros((n, 3))
     progress_marks = {int(steps * k / 10) for k in range(1, 11)}
     diverged_at_s: float | None = None
     for k in range(steps + 1):
         t = k * dt
-        leader_position, leader_velocity, leader_acceleration = trajectory.sample(t)
+        leader = trajectory.sample(t)
         if t >= next_tick_s - 1e-9 * dt:
-            mu = consensus_acceleration(state.positions, state.velocities, graph, offsets_array,
-                                        leader_position, leader_velocity, leader_acceleration,
-                                        gains, scheme)
-            mu_limited = mu if limits is None else limit_acceleration(mu, limits, params.g)
-            thrust, roll_desired, pitch_desired = thrust_attitude(mu_limited, yaw_desired,
-                                                                  params.mass, params.g)
-            attitude_desired = np.empty((n, 3))
-            attitude_desired[:, 0], attitude_desired[:, 1] = roll_desired, pitch_desired
-            attitude_desired[:, 2] = yaw_desired
+            command = _position_command(state, leader, graph, offsets_array, gains, scheme,
+                                        limits, params, yaw_desired)
             next_tick_s += period
-        if first_filter is None:
-            first_filter = attitude_desired.copy()
-        first_filter, rate_desired = differentiator_step(first_filter, attitude_desired, dt,
+        attitude_filter, rate_desired = differentiator_step(attitude_filter, command.attitude,
+                                                            dt, differentiator_tc_s)
+        rate_filter, accel_desired = differentiator_step(rate_filter, rate_desired, dt,
                                                          differentiator_tc_s)
-        second_filter, accel_desired = differentiator_step(second_filter, rate_desired, dt,
-                                                           differentiator_tc_s)
         torque_disturbance = (np.zeros(3) if disturbance is None
                               else np.asarray(disturbance(t), dtype=float))
-        tau = attitude_torque(state.euler, state.rates, attitude_desired, rate_desired,
+        tau = attitude_torque(state.euler, state.rates, command.attitude, rate_desired,
                               accel_desired, disturbance_estimate, attitude_gains,
                               params.inertia, params.arm_length, params.yaw_coefficient)
-        if k % int(record_every) == 0 or k == steps:
-            recorder.record(
-                t, state, leader_position, thrust, mu=mu, mu_limited=mu_limited, attitude_desired=attitude_desired,
-                disturbance_true=torque_disturbance / inertia,
-                disturbance_estimate=disturbance_estimate)
+        if k % every == 0 or k == steps:
+            recorder.record(t, state, leader[0], command.thrust, mu=command.mu,
+                            mu_limited=command.mu_limited, attitude_desired=command.attitude,
+                            disturbance_true=torque_disturbance / inertia,
+                            disturbance_estimate=disturbance_estimate)
         if k % DIVERGENCE_CHECK_STEPS == 0 and not (np.isfinite(state.positions).all()
                                                     and np.isfinite(state.rates).all()):
             diverged_at_s = t
             break
         if k == steps:
             break
-        if observed.any():
+        if any_observed:
             rate_estimate, estimate = observer_step(state.rates, rate_estimate,
                                                     disturbance_estimate, effectiveness * tau,
                                                     observer_gains, dt)
             disturbance_estimate = np.where(observed, estimate, 0.0)
-        state = semi_implicit_euler_step(state, thrust, tau, torque_disturbance, params, dt)
+        state = semi_implicit_euler_step(state, command.thrust, tau, torque_disturbance, params,
+                                         dt)
         if progress is not None and k + 1 in progress_marks:
             progress((k + 1) / steps)
     return recorder.result(offsets_array, diverged_at_s)
