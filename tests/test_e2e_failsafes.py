@@ -5,7 +5,9 @@ vehicle, and a vehicle whose mode another client changes. Outcomes only, no wall
 from __future__ import annotations
 
 import csv
+import random
 import signal
+import socket
 import time
 from pathlib import Path
 
@@ -23,9 +25,23 @@ from e2e_flights import (
     write_config,
 )
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest import free_udp_port_block
 from ftf_offboard.mavlink.px4 import Px4Mode
+
+
+def send_garbage(address: tuple[str, int]) -> None:
+    """Random datagrams, bad-CRC frames and a frame from a system id no vehicle has."""
+    rng = random.Random(7)
+    stranger = mavlink2.MAVLink(None, srcSystem=77, srcComponent=1)
+    good = bytes(stranger.heartbeat_encode(2, 12, 29, 0, 3).pack(stranger))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for _ in range(100):
+            sock.sendto(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))), address)
+        for _ in range(20):
+            sock.sendto(good[:-2] + bytes([good[-2] ^ 0xFF, good[-1]]), address)
+        sock.sendto(good, address)
 
 
 def _formation_errors_after(rows: list[dict[str, str]], vehicle: str, after_s: float) -> list[float]:
@@ -34,18 +50,22 @@ def _formation_errors_after(rows: list[dict[str, str]], vehicle: str, after_s: f
             and float(r["time_s"]) >= after_s and r["ex_m"] != "nan"]
 
 
-def test_sigint_mid_flight_lands_every_vehicle_and_leaves_complete_readable_logs(children, tmp_path: Path) -> None:
+def test_sigint_mid_flight_lands_every_vehicle_and_leaves_complete_readable_logs_despite_garbage(children, tmp_path: Path) -> None:
     base = free_udp_port_block(6)
     start_simulator(children, base, base + 3)
     run_dir = tmp_path / "run"
     flight = start_flight(children, write_config(tmp_path, base, duration_s=60.0, leader_altitude_m=2.0), run_dir)
     wait_for_rows(run_dir, in_formation, flight)
+    send_garbage(("127.0.0.1", base + 1))
     flight.send_signal(signal.SIGINT)
     code, stderr = finish(flight)
     assert code == 130, stderr[-2000:]
 
     summary = run_summary(run_dir)
     assert summary["outcome"] == "SIGINT"
+    garbage = summary["links"]["connections"][1]
+    assert garbage["bad_crc"] >= 20 and garbage["malformed"] + garbage["unknown_message_id"] >= 1
+    assert summary["links"]["unrouted"] >= 1
     for name, vehicle in summary["vehicles"].items():
         assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)
     with (run_dir / "controller.csv").open(newline="") as handle:

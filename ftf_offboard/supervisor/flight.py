@@ -152,7 +152,7 @@ class Flight:
             self._remove_signals()
             if links is not None:
                 links.close()
-            summary = self._summary(sequencer, state)
+            summary = self._summary(sequencer, state, links)
             self.logs.write_summary(summary)
             self.logs.close()
         failed = bool(summary.get("failure")) or any(
@@ -266,7 +266,7 @@ class Flight:
         self._events_shown = len(events)
         self.status.update(now, phase, error_max, lines)
 
-    def _summary(self, sequencer: Sequencer | None, state: FleetState) -> dict[str, Any]:
+    def _summary(self, sequencer: Sequencer | None, state: FleetState, links: Links | None) -> dict[str, Any]:
         config = self.config
         summary: dict[str, Any] = {
             "config": str(config.source),
@@ -274,9 +274,10 @@ class Flight:
             "control_rate_hz": config.control_rate_hz,
             "vehicles": {},
         }
-        if sequencer is None:
+        if sequencer is None or links is None:
             summary["failure"] = "the links did not open"
             return summary
+        summary["links"] = links.counters()
         record = sequencer.record
         for i, (vehicle, track) in enumerate(zip(config.vehicles, sequencer.tracks)):
             mode = state.modes[i]

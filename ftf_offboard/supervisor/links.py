@@ -157,6 +157,12 @@ class Links:
         self.send_command(vehicle, CommandLong(MAV_CMD_SET_MESSAGE_INTERVAL,
                                                (float(message_id), interval_us, 0.0, 0.0, 0.0, 0.0, 0.0)))
 
+    def counters(self) -> dict[str, Any]:
+        """Per connection what was received, rejected (bad CRC, signature, unknown id,
+        malformed) and sent, and the frames from system ids no vehicle has."""
+        return {"unrouted": self.unrouted,
+                "connections": [endpoint.counters.as_dict() for endpoint in self.endpoints]}
+
     def close(self) -> None:
         """Close every endpoint."""
         for endpoint in self.endpoints:
