@@ -26,7 +26,6 @@ import asyncio
 import os
 import socket
 import time
-from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

@@ -231,12 +231,15 @@ class Flight:
 
     def _record(self, now: float, plan: TickPlan, setpoints: Setpoints | None, state: FleetState,
                 sequencer: Sequencer) -> None:
+        """One tick's CSV rows (every vehicle but those never heard), history and status."""
         phase = sequencer.phase.value
         positions, velocities, euler = state.positions_enu(), state.velocities_enu(), state.euler_enu()
         ages = state.link_age_s(now)
-        rows_by_vehicle: dict[int, int] = {int(v): r for r, v in enumerate(plan.vehicles)}
-        leader = plan.leader[0] + (plan.formation.leader_shift if plan.formation else 0.0) if plan.leader else None
-        nan3 = [math.nan] * 3
+        row_of: dict[int, int] = {int(v): r for r, v in enumerate(plan.vehicles)}
+        leader: Any = [math.nan] * 3
+        if plan.leader is not None:
+            leader = plan.leader[0] + (plan.formation.leader_shift if plan.formation is not None else 0.0)
+        no_control = [math.nan] * 16
         rows: list[list[Any]] = []
         lines: list[VehicleLine] = []
         for i, track in enumerate(sequencer.tracks):
@@ -246,15 +249,13 @@ class Flight:
             lines.append(VehicleLine(self.names[i], track.role.value, label, armed, float(ages[i]), float(positions[i, 2])))
             if track.role is Role.WAITING:
                 continue
-            r = rows_by_vehicle.get(i)
-            if r is not None and setpoints is not None:
-                control = [*setpoints.errors[r], *setpoints.error_rates[r], *setpoints.mu[r],
-                           *setpoints.mu_limited[r], *setpoints.euler_enu[r], setpoints.thrust[r]]
-            else:
-                control = [*nan3, *nan3, *nan3, *nan3, *nan3, math.nan]
+            r = row_of.get(i)
+            control = no_control if r is None or setpoints is None else [
+                *setpoints.errors[r], *setpoints.error_rates[r], *setpoints.mu[r], *setpoints.mu_limited[r],
+                *setpoints.euler_enu[r], setpoints.thrust[r]]
             rows.append([self.names[i], self.config.vehicles[i].system_id, track.role.value,
                          *_fmt(positions[i]), *_fmt(velocities[i]), *_fmt(euler[i]), *_fmt(control),
-                         *_fmt(leader if leader is not None else nan3), label, int(armed), f"{ages[i]:.3f}"])
+                         *_fmt(leader), label, int(armed), f"{ages[i]:.3f}"])
         self.logs.csv.write_tick(now, phase, rows)
         error_max = None
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:

@@ -35,7 +35,7 @@ from ftf_offboard.supervisor.autopilot import FlightMode
 from ftf_offboard.supervisor.controller import Formation, tracking_formation
 from ftf_offboard.supervisor.links import Links
 from ftf_offboard.supervisor.state import MSG_ATTITUDE, MSG_LOCAL_POSITION_NED, FleetState
-from ftf_offboard.trajectories import Trajectory, WaypointTrajectory
+from ftf_offboard.trajectories import WaypointTrajectory
 
 CONNECT_TIMEOUT_S = 30.0
 """Longest wait for every vehicle's heartbeat, position and origin, seconds."""
@@ -140,7 +140,7 @@ class Sequencer:
         self.record = FlightRecord()
         self.stop_reason = ""
         self._last_interval_request_s = [-math.inf] * n
-        self._takeoff: tuple[Trajectory, Formation] | None = None
+        self._takeoff: tuple[WaypointTrajectory, Formation] | None = None
         self._membership: failsafe.Membership | None = None
         self._membership_key: tuple[int, ...] = ()
         self.formation_yaw = np.full(n, config.yaw.yaw_rad)
