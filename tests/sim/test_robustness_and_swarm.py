@@ -132,7 +132,7 @@ def test_single_target_port_and_gcs_link_carry_every_vehicle() -> None:
         assert gcs.heartbeat().get_srcSystem() == 2
         assert gcs.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
         api.target_system = 2
-        assert api.wait("HEARTBEAT", 3.0).base_mode & 128, "armed over the GCS link, seen on the API link"
+        api.wait("HEARTBEAT", 3.0, lambda m: m.base_mode & 128)  # armed over the GCS link, seen on the API link
         api.close()
         gcs.close()
     finally:
