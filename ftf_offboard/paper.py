@@ -73,6 +73,7 @@ class PaperSetup:
     sweep_threshold_m: float = 1e-3
     sweep_duration_s: float = 40.0
     sweep_dt_s: float = 2e-3
+    extension_initial_sums_m: tuple[float, ...] = (1e5, 1e6, 1e7, 1e8)
     leader: CircleTrajectory = field(default_factory=paper_leader)
     step_study: bool = False
 
@@ -103,7 +104,8 @@ OPEN_CHOICES: dict[str, str] = {
     "limits": "The paper has none, and its loop diverges from (39) without them (SPEC.md); PX4's "
               "multicopter defaults: tilt ≤ 45°, |μ + g e_z| ≤ 2g, μ_z + g ≥ 0.24g.",
     "sweep": "Figure 7's X(0) values and method are not given; 10 values log-spaced 1..1e4 m, "
-             "double integrators as Theorem 1 is stated, threshold 1e-3 m, step 2 ms.",
+             "double integrators as Theorem 1 is stated, threshold 1e-3 m, step 2 ms; the "
+             "fixed-time law alone also at 1e5..1e8 m to show its bound.",
 }
 """What the paper leaves open, and why each value was chosen: one line each."""
 
@@ -111,7 +113,8 @@ OPEN_CHOICES: dict[str, str] = {
 @dataclass(frozen=True)
 class PaperRun:
     """The outputs of :func:`run_paper`: the closed loops (with and without observer, and the
-    literal loop without limits), the Figure 7 sweep, the wall time, and with
+    literal loop without limits), the Figure 7 sweep and its fixed-time-only extension to
+    larger X(0), the wall time, and with
     ``setup.step_study`` the closed loop (with observer) again at twice the step."""
 
     setup: PaperSetup
@@ -120,6 +123,7 @@ class PaperRun:
     without_limits: ClosedLoopResult
     sweep: list[SweepRow]
     wall_time_s: float
+    extension: list[SweepRow] = field(default_factory=list)
     double_step: ClosedLoopResult | None = None
 
 
@@ -168,9 +172,15 @@ def run_paper(setup: PaperSetup = PaperSetup(),
         setup.sweep_initial_sums_m, setup.sweep_schemes, setup.sweep_threshold_m,
         setup.sweep_duration_s, setup.sweep_dt_s,
         progress=lambda scheme: say(f"  sweep: {scheme}"))
+    extension = convergence_sweep(
+        PAPER_INITIAL_POSITIONS_M, PAPER_GRAPH, PAPER_OFFSETS_M, setup.leader, setup.consensus,
+        setup.extension_initial_sums_m, ("fixed_time",), setup.sweep_threshold_m,
+        setup.sweep_duration_s, setup.sweep_dt_s,
+        progress=lambda scheme: say(f"  sweep extension to X(0) = "
+                                    f"{max(setup.extension_initial_sums_m, default=0):g} m: {scheme}"))
     return PaperRun(setup, select_vehicles(both, np.arange(n)),
                     select_vehicles(both, np.arange(n, 2 * n)), literal, sweep,
-                    time.perf_counter() - started, double_step)
+                    time.perf_counter() - started, extension, double_step)
 
 
 def observer_rate_bounds(params: QuadrotorParams) -> np.ndarray:

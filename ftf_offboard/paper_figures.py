@@ -131,12 +131,18 @@ def figure_convergence(run: PaperRun, path: Path) -> Path:
         label, style = SCHEME_STYLES[scheme]
         times = [row.convergence_times_s[scheme] for row in run.sweep]
         axes.plot(initial, [np.nan if t is None else t for t in times], style, label=label)
+    if run.extension:
+        joined = [*run.sweep[-1:], *run.extension]
+        times = [row.convergence_times_s.get("fixed_time") for row in joined]
+        axes.plot([row.initial_sum_m for row in joined],
+                  [np.nan if t is None else t for t in times], "o:", color="tab:blue",
+                  markerfacecolor="none", label="fixed-time only, X(0) up to 1e8 m: levels off")
     axes.set_xscale("log")
     axes.set_xlabel("initial error X(0) = Σ_i ‖p_i(0) − p_d(0)‖₁ (m)")
     axes.set_ylabel(f"convergence time to max_i ‖e_i‖ < {run.setup.sweep_threshold_m:g} m (s)")
     axes.set_title("Fig. 7 — convergence time against X(0) (position loop, double integrators)")
     axes.grid(alpha=0.3, which="both")
-    axes.legend()
+    axes.legend(loc="lower right")
     figure.tight_layout()
     return _save(figure, path)
 

@@ -104,6 +104,9 @@ def results_dict(run: PaperRun) -> dict[str, Any]:
             "rows": [{"X0_m": row.initial_sum_m, **{f"{k}_s": v for k, v in
                                                    row.convergence_times_s.items()},
                       "ratio_finite_over_fixed": sweep_ratio(row)} for row in run.sweep],
+            "fixed_time_extension": [{"X0_m": row.initial_sum_m,
+                                      "fixed_time_s": row.convergence_times_s["fixed_time"]}
+                                     for row in run.extension],
         },
         "step_study": None if run.double_step is None else [
             {"dt_s": setup.dt_s, **closed_loop_summary(run.with_observer)},
@@ -187,6 +190,10 @@ def results_markdown(results: dict[str, Any]) -> str:
         lines += [f"| {row['dt_s']:g} s | {_seconds(row['convergence_time_s']['0.01'])} | "
                   f"{_seconds(row['convergence_time_s']['0.001'])} | "
                   f"{row['steady_state_max_error_m']:.3g} m |" for row in results["step_study"]]
+    if figure7["fixed_time_extension"]:
+        lines += ["", "Fixed-time law alone, larger X(0): "
+                  + ", ".join(f"{row['X0_m']:.0e} m → {_seconds(row['fixed_time_s'])}"
+                              for row in figure7["fixed_time_extension"]) + "."]
     lines += ["", "## Limits (applied to μ before (23))", "",
               f"- tilt ≤ {limits['max_tilt_deg']:.1f}°",
               f"- |μ + g e_z| ≤ {limits['max_accel_mps2 (ceiling on |μ + g e_z| = T/m)']:.2f} m/s²",

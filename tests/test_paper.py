@@ -97,6 +97,20 @@ def test_figure7_ratio_grows_with_initial_error() -> None:
     assert ratios[-1] > 2.0, ratios
 
 
+def test_fixed_time_convergence_levels_off_at_huge_initial_errors() -> None:
+    """Fixed time: from X(0) = 1e6 to 1e8 each decade adds less, under 10 % by the last one
+    (the finite-time scheme adds about 40 % per decade at 1e3..1e4)."""
+    rows = convergence_sweep(PAPER_INITIAL_POSITIONS_M, PAPER_GRAPH, PAPER_OFFSETS_M,
+                             paper_leader(), ConsensusGains(), [1e6, 1e7, 1e8],
+                             schemes=("fixed_time",), threshold_m=1e-3, duration_s=30.0,
+                             dt_s=SWEEP_STEP_S)
+    times = [row.convergence_times_s["fixed_time"] for row in rows]
+    assert None not in times
+    first, second, third = times  # type: ignore[misc]
+    assert third - second < second - first
+    assert (third - second) / second < 0.10
+
+
 def test_scaled_initial_positions_hit_the_requested_sum() -> None:
     leader = paper_leader().sample(0.0)[0]
     for total in (1.0, 36.0, 1e4):
@@ -187,6 +201,7 @@ def test_cli_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert [row["axis"] for row in results["observer"]["axes"]] == ["roll", "pitch", "yaw"]
     assert results["closed_loop_with_observer"]["max_error_at_start_m"] > 5.0
     assert [row["dt_s"] for row in results["step_study"]] == [2e-3, 4e-3]
+    assert len(results["figure7"]["fixed_time_extension"]) == 4
     markdown = (tmp_path / "results.md").read_text()
     assert "Figure 7" in markdown and "bound (25)" in markdown and "not reached" in markdown
     assert "Step study" in markdown
