@@ -39,11 +39,13 @@ def write_config(directory: Path, target_base_port: int, *, duration_s: float, l
     return path
 
 
-def start_simulator(children: Any, target_base_port: int, bind_base_port: int) -> Any:
-    """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz; returns once it is bound."""
+def start_simulator(children: Any, target_base_port: int, bind_base_port: int, *, one_port: bool = False) -> Any:
+    """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz; returns once it is bound.
+    ``one_port``: every vehicle sends to ``target_base_port`` (PX4 instances beyond 10 do)."""
     child = children.ftf_offboard(
         "sim", "--count", "3", "--target-base-port", str(target_base_port), "--bind-base-port",
-        str(bind_base_port), f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02")
+        str(bind_base_port), f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02",
+        *(["--single-target-port"] if one_port else []))
     line = child.stdout.readline()
     assert line.startswith("ready:"), (line, child.stderr.read() if child.poll() is not None else "")
     return child

@@ -182,3 +182,19 @@ def test_a_stalled_loop_stops_streaming_so_the_vehicles_own_failsafe_acts(childr
                         if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID
                         and m.custom_mode == Px4Mode.POSCTL.custom_mode)
         assert [m.get_type() for m in messages[failsafe:] if m.get_srcSystem() == SUPERVISOR_SYSTEM_ID] == []
+
+
+def test_vehicles_sharing_one_connection_are_told_apart_by_system_id(children, tmp_path: Path) -> None:
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3, one_port=True)
+    run_dir = tmp_path / "run"
+    config = write_config(tmp_path, base, duration_s=8.0, leader_altitude_m=2.0, vehicle_ports=[base, base, base])
+    code, stderr = finish(start_flight(children, config, run_dir))
+    assert code == 0, stderr[-2000:]
+    summary = run_summary(run_dir)
+    assert len(summary["links"]["connections"]) == 1
+    for name, vehicle in summary["vehicles"].items():
+        assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)
+        system_ids = {m.get_srcSystem() for m in tlog_messages(run_dir / f"{name}.tlog")} - {SUPERVISOR_SYSTEM_ID}
+        assert system_ids == {vehicle["system_id"]}, (name, system_ids)
+    assert summary["results"]["overall"]["final_error_m"] < 5e-2
