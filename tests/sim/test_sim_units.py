@@ -178,3 +178,28 @@ def test_swarm_options_reject_bad_values() -> None:
         SwarmOptions(count=2, initial_positions_enu=[[0, 0, 0]]).validated()
     positions, overrides = SwarmOptions(count=2, disturbances=False).validated()
     assert positions.shape == (2, 3) and overrides["SIM_DIST_ROLL"] == 0.0
+
+
+def test_return_climbs_flies_home_lands_and_disarms() -> None:
+    from ftf_offboard.sim.fleet import Fleet
+
+    clock = SimClock(1000, speed=1.0)
+    overrides = validate_overrides({"RTL_RETURN_ALT": 2.0, "MPC_LAND_SPEED": 1.5, "COM_DISARM_LAND": 0.5,
+                                    "LNDMC_TRIG_TIME": 0.3, "MIS_TAKEOFF_ALT": 1.0})
+    fleet = Fleet(np.array([[1.0, 1.0, 0.0]]), [1], overrides, clock)
+    commander = fleet.commanders[0]
+    assert commander.arm(0.0, offboard_signal=False, landed=True) == ACCEPTED
+    commander.command_mode(Px4Mode.AUTO_TAKEOFF)
+    fleet.advance_to(3_000_000)
+    assert commander.mode is Px4Mode.AUTO_LOITER
+    fleet.dynamics.state.positions[0, :2] += (2.0, -1.5)
+    commander.command_mode(Px4Mode.AUTO_RTL)
+    highest = 0.0
+    for _ in range(40):
+        fleet.advance_to(clock.now_us + 500_000)
+        highest = max(highest, fleet.dynamics.state.positions[0, 2])
+        if not commander.armed:
+            break
+    assert not commander.armed, "landed at home and disarmed"
+    assert highest == pytest.approx(2.0, abs=0.15)
+    assert fleet.dynamics.state.positions[0] == pytest.approx([1.0, 1.0, 0.0], abs=0.3)

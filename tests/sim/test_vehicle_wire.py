@@ -245,3 +245,16 @@ def test_position_setpoints_take_off_hold_and_move_north() -> None:
         target = client.wait("POSITION_TARGET_LOCAL_NED")
         assert (target.x, target.y, target.z) == pytest.approx((1.0, 0.0, -2.0), abs=1e-4)
         client.close()
+
+
+def test_set_mode_message_switches_modes_like_qgroundcontrol() -> None:
+    with running_swarm() as (_, port):
+        client = Client(port)
+        client.heartbeat()
+        client.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Px4Mode.AUTO_LAND.custom_mode)
+        client.wait("HEARTBEAT", 3.0, lambda m: m.custom_mode == Px4Mode.AUTO_LAND.custom_mode)
+        client.mav.set_mode_send(2, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, OFFBOARD)
+        client.mav.set_mode_send(1, 0, OFFBOARD)
+        for _ in range(2):
+            assert client.heartbeat().custom_mode == Px4Mode.AUTO_LAND.custom_mode, "other system / no custom bit"
+        client.close()
