@@ -54,7 +54,6 @@ OFFBOARD_LOSS_FALLBACK: dict[int, Px4Mode | None] = {
 """COM_OBL_RC_ACT → mode after offboard loss; None: terminate (6) or disarm (7)."""
 
 SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
-SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
 SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
 
 _MODE_NAMES = {
@@ -119,11 +118,6 @@ class Commander:
         if self.mode is Px4Mode.OFFBOARD and not offboard_signal:
             return mavlink.MAV_STATE_UNINIT
         return mavlink.MAV_STATE_STANDBY
-
-    @property
-    def has_flown(self) -> bool:
-        """The vehicle left the ground since it was armed."""
-        return self._has_flown
 
     def select_mode(self, mode: Px4Mode, offboard_signal: bool) -> int:
         """A user's mode request (DO_SET_MODE, SET_MODE): the MAV_RESULT and, if accepted, the switch."""

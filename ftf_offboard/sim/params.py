@@ -38,8 +38,6 @@ _INTEGER_TYPES = frozenset(
         mavlink.MAV_PARAM_TYPE_INT32,
     }
 )
-PARAM_NAME_MAX_CHARS = 16
-"""PARAM_VALUE.param_id holds at most 16 characters."""
 
 
 @dataclass(frozen=True)

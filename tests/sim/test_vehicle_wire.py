@@ -69,6 +69,8 @@ def test_climb_then_nose_down_pitch_moves_north() -> None:
         moved = fly_for(client, 3.0, lambda: client.send_attitude(pitch=pitch, thrust=0.5))
         truth = thread.call(thread.swarm.true_positions_enu)[0]
         assert truth[1] == pytest.approx(moved.x, abs=0.05) and truth[2] == pytest.approx(-moved.z, abs=0.05)
+        true_pitch_enu = thread.call(thread.swarm.true_euler_enu)[0][1]
+        assert true_pitch_enu == pytest.approx(-pitch, abs=0.03), "FRD nose-down is FLU pitch > 0"
         assert moved.vx > 0.3, "nose down (negative FRD pitch) must accelerate north"
         assert abs(moved.vy) < 0.5 * moved.vx
         attitude = client.wait("ATTITUDE")
