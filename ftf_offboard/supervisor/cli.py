@@ -48,7 +48,8 @@ def fly(config: FlightConfig, run_dir: Path, clock: str, show_status: bool = Tru
 def report(result: FlightResult) -> str:
     """The few lines printed at the end of a flight."""
     summary = result.summary
-    lines = [f"outcome: {summary.get('outcome')}" + (f" (failure: {summary['failure']})" if summary.get("failure") else "")]
+    outcome, failure = str(summary.get("outcome")), summary.get("failure")
+    lines = [f"outcome: {outcome}" + (f" (failure: {failure})" if failure and failure not in outcome else "")]
     for name, vehicle in summary["vehicles"].items():
         lines.append(f"  {name}: {vehicle['role']} {vehicle['reason']}".rstrip())
     overall = summary.get("results", {}).get("overall")

@@ -85,7 +85,9 @@ class Role(enum.Enum):
     LANDING = "landing"
     """Told to land; waiting for it to disarm."""
     LANDED = "landed"
-    """Disarmed after our landing (or never armed): done."""
+    """Disarmed after our landing: done."""
+    IDLE = "idle"
+    """Never armed (or never heard): nothing to land."""
     LOST = "lost"
     """Telemetry went stale: left the formation; its own failsafe has it."""
     PILOT = "pilot"
@@ -286,9 +288,18 @@ class Sequencer:
             self._enter(Phase.STREAM, now_s)
             return self._idle()
         if now_s - self.phase_start_s > CONNECT_TIMEOUT_S:
-            missing = [v.name for v, ok in zip(self.config.vehicles, ready) if not ok]
-            self._fail(f"no heartbeat or position from {', '.join(missing)} within {CONNECT_TIMEOUT_S:g} s", now_s)
+            missing = [f"{v.name} ({self._missing(i)})" for i, (v, ok) in enumerate(zip(self.config.vehicles, ready)) if not ok]
+            self._fail(f"not ready within {CONNECT_TIMEOUT_S:g} s: {', '.join(missing)}", now_s)
         return self._no_stream()
+
+    def _missing(self, vehicle: int) -> str:
+        """What a vehicle that is not ready has not sent yet."""
+        state = self.state
+        if state.heartbeats[vehicle] == 0:
+            return f"no heartbeat from system {self.config.vehicles[vehicle].system_id} on {self.config.vehicles[vehicle].url}"
+        if not np.isfinite(state.sample_clock_s[vehicle]):
+            return "no LOCAL_POSITION_NED and ATTITUDE"
+        return "no GLOBAL_POSITION_INT to place its local origin (configure origin_enu_m)"
 
     def _hold_initial_yaw(self) -> None:
         """ψ_d from the yaw policy, fixed before takeoff so every vehicle turns to it on the way up."""
@@ -426,11 +437,11 @@ class Sequencer:
                 if armed[i]:
                     self._land_vehicle(i, now_s, self.stop_reason or "landing")
                 else:
-                    track.role = Role.LANDED
-                    track.reason = "never took off"
+                    track.role = Role.IDLE
+                    track.reason = "never armed"
             elif track.role is Role.WAITING:
-                track.role = Role.LANDED
-                track.reason = "never connected"
+                track.role = Role.IDLE
+                track.reason = "never ready"
         self._enter(Phase.LAND, now_s)
 
     def _land_step(self, now_s: float) -> TickPlan:
