@@ -27,11 +27,14 @@ from ftf_offboard.paper import (
 
 
 def _plain(value: object) -> object:
-    """``value`` with numpy arrays/scalars and tuples turned into JSON types."""
+    """``value`` with numpy arrays/scalars and tuples turned into JSON types, and non-finite
+    numbers (a diverged run's) into ``None`` so that the file stays strict JSON."""
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return [_plain(v) for v in value.tolist()]
     if isinstance(value, np.generic):
-        return value.item()
+        return _plain(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
     if isinstance(value, dict):
         return {str(k): _plain(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
@@ -208,7 +211,7 @@ def write_results(run: PaperRun, out_dir: Path) -> list[Path]:
     """Write results.json and results.md into ``out_dir``; returns both paths."""
     results = results_dict(run)
     json_path = out_dir / "results.json"
-    json_path.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n",
+    json_path.write_text(json.dumps(results, indent=2, ensure_ascii=False, allow_nan=False) + "\n",
                          encoding="utf-8")
     markdown_path = out_dir / "results.md"
     markdown_path.write_text(results_markdown(results), encoding="utf-8")

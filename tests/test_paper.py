@@ -189,7 +189,8 @@ def test_cli_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[s
                  "fig5_velocities.png", "fig6_rates.png", "fig7_convergence.png",
                  "fig8_formation_error.png", "fig9_observer.png", "results.md"):
         assert (tmp_path / name).stat().st_size > 1000, name
-    results = json.loads((tmp_path / "results.json").read_text())
+    results = json.loads((tmp_path / "results.json").read_text(),
+                         parse_constant=lambda name: pytest.fail(f"non-JSON constant {name}"))
     assert results["parameters"]["dt_s"] == 2e-3
     assert set(results["open_choices"]) >= {"consensus.alpha1_prime", "observer.alpha",
                                             "observer.rho3", "yaw_rad", "duration_s", "dt_s"}
