@@ -1,0 +1,41 @@
+"""The status display: a block redrawn in place on a terminal, short lines elsewhere."""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+
+from ftf_offboard.supervisor.status import StatusDisplay, VehicleLine
+
+VEHICLES = [VehicleLine("uav1", "commanded", "OFFBOARD", True, 0.02, 5.0),
+            VehicleLine("uav2", "lost", "POSCTL", True, 0.73, 4.1),
+            VehicleLine("uav3", "waiting", "-", False, math.inf, 0.0)]
+
+
+def test_on_a_terminal_the_block_is_redrawn_in_place() -> None:
+    controller, terminal = os.openpty()
+    with os.fdopen(terminal, "w") as stream:
+        display = StatusDisplay(stream)
+        display.update(1.0, "formation", 0.123, VEHICLES)
+        display.message("1.00 s: uav2 lost: telemetry 0.73 s old")
+        display.update(2.0, "land", None, VEHICLES)
+        stream.flush()
+        written = os.read(controller, 65536).decode()
+    os.close(controller)
+    assert "\x1b[2K" in written and "\x1b[" in written
+    assert "FORMATION" in written and "0.123 m" in written and "uav2 lost" in written
+    assert "never" in written   # uav3 never heard
+
+
+def test_elsewhere_one_line_per_phase_change_or_few_seconds() -> None:
+    stream = io.StringIO()
+    display = StatusDisplay(stream)
+    for k in range(100):
+        display.update(k * 0.02, "formation", 0.01, VEHICLES)
+    display.update(2.5, "land", None, VEHICLES)
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 2
+    assert lines[0].startswith("t    0.00 s formation err 0.010 m | uav1 OFFBOARD armed")
+    assert "(lost)" in lines[0] and lines[1].startswith("t    2.50 s land")
+    assert "\x1b" not in stream.getvalue()
