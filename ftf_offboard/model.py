@@ -41,18 +41,22 @@ class QuadrotorParams:
 
     def effectiveness(self) -> np.ndarray:
         """(l/J_1, l/J_2, c/J_3): angular acceleration per unit torque command, ``(3,)`` or
-        ``(n, 3)``. Computed once; do not modify the returned array."""
+        ``(n, 3)``, computed once and read-only."""
         return self._effectiveness
 
     @cached_property
     def _effectiveness(self) -> np.ndarray:
-        """Cache of :meth:`effectiveness`."""
-        return control_effectiveness(self.inertia, self.arm_length, self.yaw_coefficient)
+        """Cache of :meth:`effectiveness`, read-only."""
+        values = control_effectiveness(self.inertia, self.arm_length, self.yaw_coefficient)
+        values.setflags(write=False)
+        return values
 
     @cached_property
     def inertia_array(self) -> np.ndarray:
-        """``inertia`` as a float array, ``(3,)`` or ``(n, 3)`` kg·m² (computed once)."""
-        return np.asarray(self.inertia, dtype=float)
+        """``inertia`` as a read-only float array, ``(3,)`` or ``(n, 3)`` kg·m² (computed once)."""
+        values = np.array(self.inertia, dtype=float)
+        values.setflags(write=False)
+        return values
 
 
 def paper_disturbance(t: float) -> np.ndarray:
