@@ -143,9 +143,10 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
         setpoints = compute_setpoints(state.positions_enu(), state.velocities_enu(), formation,
                                       leader.sample(k / RATE_HZ), yaw, limits)
         t2 = time.perf_counter()
-        for i in range(n):
-            mask, thrust = autopilot.attitude_target_thrust(float(setpoints.thrust[i]))
-            links.send_attitude_target(i, k / RATE_HZ, mask, setpoints.quaternion_ned[i], thrust)
+        quaternions, thrusts = setpoints.quaternion_ned.tolist(), setpoints.thrust.tolist()
+        for i, (quaternion, thrust_normalized) in enumerate(zip(quaternions, thrusts)):
+            mask, thrust = autopilot.attitude_target_thrust(thrust_normalized)
+            links.send_attitude_target(i, k / RATE_HZ, mask, quaternion, thrust)
         t3 = time.perf_counter()
         costs["decode"].append(t1 - t0)
         costs["law"].append(t2 - t1)

@@ -204,9 +204,10 @@ class Flight:
         plan = sequencer.step(now)
         setpoints = self._setpoints(plan, state, sequencer, now)
         if setpoints is not None:
-            for row, vehicle in enumerate(plan.vehicles):
-                type_mask, thrust = state.autopilots[vehicle].attitude_target_thrust(float(setpoints.thrust[row]))
-                links.send_attitude_target(int(vehicle), now, type_mask, setpoints.quaternion_ned[row], thrust)
+            quaternions, thrusts = setpoints.quaternion_ned.tolist(), setpoints.thrust.tolist()
+            for vehicle, quaternion, thrust_normalized in zip(plan.vehicles.tolist(), quaternions, thrusts):
+                type_mask, thrust = state.autopilots[vehicle].attitude_target_thrust(thrust_normalized)
+                links.send_attitude_target(vehicle, now, type_mask, quaternion, thrust)
         self._record(now, plan, setpoints, state, sequencer)
 
     def _setpoints(self, plan: TickPlan, state: FleetState, sequencer: Sequencer, now: float) -> Setpoints | None:
