@@ -18,6 +18,7 @@ them"; :meth:`MavlinkEndpoint.send` goes to one address, or to the fixed remote 
 from __future__ import annotations
 
 import asyncio
+import logging
 import socket
 import time
 from collections.abc import Callable
@@ -28,6 +29,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.errors import UsageError
 from ftf_offboard.mavlink.codec import decode_unsigned, pack_unsigned
+
+log = logging.getLogger(__name__)
 
 Address = tuple[str, int]
 MessageHandler = Callable[[Any, Address], None]
@@ -53,6 +56,7 @@ class LinkCounters:
     malformed: int = 0
     messages_sent: int = 0
     send_errors: int = 0
+    handler_errors: int = 0
 
     @property
     def rejected(self) -> int:
@@ -203,7 +207,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
                 counters.messages_received += 1
                 if self._on_frame is not None:
                     self._on_frame(data, True)
-                self._on_message(message, addr)
+                self._deliver(message, addr)
                 self._remember_peer(addr)
                 return
         codec = self.codec
@@ -232,9 +236,20 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             delivered = True
             if self._on_frame is not None:
                 self._on_frame(bytes(message.get_msgbuf()), True)
-            self._on_message(message, addr)
+            self._deliver(message, addr)
         if delivered:
             self._remember_peer(addr)
+
+    def _deliver(self, message: Any, addr: Address) -> None:
+        """Hand one message to the handler; a handler that raises is counted and logged in one
+        line, and the link carries on (a message a handler cannot take must not stop the socket)."""
+        try:
+            self._on_message(message, addr)
+        except Exception as error:  # noqa: BLE001
+            self.counters.handler_errors += 1
+            log.warning(
+                "%s from %s:%d: handler failed: %s: %s", message.get_type(), addr[0], addr[1], type(error).__name__, error
+            )
 
     def _remember_peer(self, addr: Address) -> None:
         peers = self.peers

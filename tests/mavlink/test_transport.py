@@ -151,3 +151,28 @@ def test_sequence_numbers_advance_per_frame(udp_ports: Any) -> None:
         endpoint.close()
 
     asyncio.run(scenario())
+
+
+def test_a_handler_that_raises_is_counted_and_the_link_keeps_delivering(udp_ports: Any) -> None:
+    async def scenario() -> None:
+        delivered: list[Any] = []
+
+        def fragile(message: Any, addr: tuple[str, int]) -> None:
+            if message.custom_mode == 13:
+                raise ValueError("cannot take this one")
+            delivered.append(message)
+
+        port = udp_ports(1)
+        server = await MavlinkEndpoint.open(source_system=1, source_component=1, on_message=fragile, local=(LOCALHOST, port))
+        client = await MavlinkEndpoint.open(source_system=255, source_component=190, on_message=Inbox(), remote=(LOCALHOST, port))
+        client.send(client.codec.heartbeat_encode(2, 12, 81, 13, 3))
+        client.send(client.codec.heartbeat_encode(2, 12, 81, 14, 3))
+        for _ in range(200):
+            if delivered:
+                break
+            await asyncio.sleep(0.01)
+        assert [m.custom_mode for m in delivered] == [14]
+        assert server.counters.handler_errors == 1
+        client.close(), server.close()
+
+    asyncio.run(scenario())
