@@ -44,6 +44,9 @@ from ftf_offboard.metrics import convergence_time
 HOST = "127.0.0.1"
 PHYSICS_RATE_HZ = 1000
 """The simulator's physics and attitude-loop rate; the pure simulation uses the same step."""
+SPEED_OUTSIDE_LOCKSTEP = 4.0
+"""In lockstep, while no vehicle streams (connecting, landing) the simulator runs this many times
+faster than real time; the supervisor's vehicle clock follows it, so nothing changes but the wait."""
 SIM_READY_TIMEOUT_S = 30.0
 SIM_STOP_TIMEOUT_S = 5.0
 PX4_FIXED_PORTS = range(14540, 14551)
@@ -195,7 +198,7 @@ def simulator_argv(count: int, target_base_port: int, bind_base_port: int, posit
             f"--initial-positions={triples}", f"--home={home.lat_deg},{home.lon_deg},{home.alt_m}",
             "--physics-rate", str(PHYSICS_RATE_HZ)]
     if lockstep_period_s is not None:
-        argv += ["--lockstep", "--lockstep-period", f"{lockstep_period_s:g}"]
+        argv += ["--lockstep", "--lockstep-period", f"{lockstep_period_s:g}", "--speed", f"{SPEED_OUTSIDE_LOCKSTEP:g}"]
     return argv
 
 

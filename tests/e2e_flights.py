@@ -20,6 +20,9 @@ SECTION4 = Path(__file__).resolve().parents[1] / "ftf_offboard" / "data" / "sect
 INITIAL_POSITIONS = "-5,2,1;2,-4,0;1,3,0"
 """The paper's (39), as the simulator's --initial-positions."""
 SUPERVISOR_SYSTEM_ID = 245
+SPEED_OUTSIDE_LOCKSTEP = 4
+"""While no vehicle streams (connecting, landing) the simulator runs this many times faster than
+real time; the supervisor's vehicle clock follows it."""
 WAIT_LIMIT_S = 200.0
 """Guard against a hung child: how long a test waits for a log condition before failing."""
 
@@ -40,11 +43,13 @@ def write_config(directory: Path, target_base_port: int, *, duration_s: float, l
 
 
 def start_simulator(children: Any, target_base_port: int, bind_base_port: int, *, one_port: bool = False) -> Any:
-    """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz; returns once it is bound.
+    """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz (and 4× real time while
+    nothing streams); returns once it is bound.
     ``one_port``: every vehicle sends to ``target_base_port`` (PX4 instances beyond 10 do)."""
     child = children.ftf_offboard(
         "sim", "--count", "3", "--target-base-port", str(target_base_port), "--bind-base-port",
         str(bind_base_port), f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02",
+        "--speed", str(SPEED_OUTSIDE_LOCKSTEP),
         *(["--single-target-port"] if one_port else []))
     line = child.stdout.readline()
     assert line.startswith("ready:"), (line, child.stderr.read() if child.poll() is not None else "")
