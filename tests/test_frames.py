@@ -92,7 +92,8 @@ def test_wrap_angle_range_and_identity(a: float) -> None:
 
 
 def test_wrap_angle_edges() -> None:
-    np.testing.assert_allclose(frames.wrap_angle([np.pi, -np.pi, 3 * np.pi, 0.0]), [np.pi, np.pi, np.pi, 0.0])
+    np.testing.assert_allclose(frames.wrap_angle([np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 0.0]), [np.pi] * 4 + [0.0])
+    assert frames.wrap_angle(1e-17) == 1e-17 and frames.wrap_angle(-0.5) == -0.5  # in range: untouched
 
 
 @settings(max_examples=200)
