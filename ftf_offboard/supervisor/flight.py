@@ -234,30 +234,33 @@ class Flight:
                 sequencer: Sequencer) -> None:
         """One tick's CSV rows (every vehicle but those never heard), history and status."""
         phase = sequencer.phase.value
-        positions, velocities, euler = state.positions_enu(), state.velocities_enu(), state.euler_enu()
+        n = state.count
+        positions = state.positions_enu()
         ages = state.link_age_s(now)
-        row_of: dict[int, int] = {int(v): r for r, v in enumerate(plan.vehicles)}
-        leader: Any = [math.nan] * 3
+        control = np.full((n, 16), np.nan)
+        if setpoints is not None and plan.vehicles.size:
+            control[plan.vehicles] = np.column_stack([
+                setpoints.errors, setpoints.error_rates, setpoints.mu, setpoints.mu_limited,
+                setpoints.euler_enu, setpoints.thrust])
+        leader = np.full(3, np.nan)
         if plan.leader is not None:
             leader = plan.leader[0] + (plan.formation.leader_shift if plan.formation is not None else 0.0)
-        no_control = [math.nan] * 16
-        rows: list[list[Any]] = []
+        numbers = np.column_stack([positions, state.velocities_enu(), state.euler_enu(), control,
+                                   np.broadcast_to(leader, (n, 3))])
+        identities: list[tuple[str, int, str]] = []
+        statuses: list[tuple[str, int, float]] = []
         lines: list[VehicleLine] = []
+        logged: list[int] = []
         for i, track in enumerate(sequencer.tracks):
             mode = state.modes[i]
             label = mode.label if mode is not None else "-"
             armed = bool(mode is not None and mode.armed)
             lines.append(VehicleLine(self.names[i], track.role.value, label, armed, float(ages[i]), float(positions[i, 2])))
-            if track.role is Role.WAITING:
-                continue
-            r = row_of.get(i)
-            control = no_control if r is None or setpoints is None else [
-                *setpoints.errors[r], *setpoints.error_rates[r], *setpoints.mu[r], *setpoints.mu_limited[r],
-                *setpoints.euler_enu[r], setpoints.thrust[r]]
-            rows.append([self.names[i], self.config.vehicles[i].system_id, track.role.value,
-                         *_fmt(positions[i]), *_fmt(velocities[i]), *_fmt(euler[i]), *_fmt(control),
-                         *_fmt(leader), label, int(armed), f"{ages[i]:.3f}"])
-        self.logs.csv.write_tick(now, phase, rows)
+            if track.role is not Role.WAITING:
+                logged.append(i)
+                identities.append((self.names[i], self.config.vehicles[i].system_id, track.role.value))
+                statuses.append((label, int(armed), float(ages[i])))
+        self.logs.csv.write_tick(now, phase, identities, numbers[logged], statuses)
         error_max = None
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
             self._history.add(sequencer.formation_time(now), plan.vehicles, setpoints.errors)
@@ -303,11 +306,6 @@ class Flight:
             "results": self._history.summary(self.names),
         })
         return summary
-
-
-def _fmt(values: Any) -> list[str]:
-    """Numbers as short text for the CSV (6 significant digits; nan stays nan)."""
-    return [f"{float(v):.6g}" for v in values]
 
 
 def fleet_limits(config: FlightConfig) -> ActuatorLimits:

@@ -76,20 +76,37 @@ class TlogWriter:
         self._file.close()
 
 
+NUMERIC_COLUMNS = CSV_COLUMNS[5:-3]
+"""The numeric block of a row, from ``x_m`` to ``leader_z_m`` (28 columns)."""
+_NUMBER_FORMAT = ",".join(["%.6g"] * len(NUMERIC_COLUMNS))
+
+
 class ControllerCsv:
-    """``controller.csv``: the controller's internals, one row per commanded vehicle per tick."""
+    """``controller.csv``: the controller's internals, one row per vehicle per tick.
+
+    A row is formatted with one printf per vehicle (numbers to 6 significant digits), about
+    4× cheaper than formatting every field on its own.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self._file: TextIO = path.open("w", newline="")
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(CSV_COLUMNS)
+        csv.writer(self._file).writerow(CSV_COLUMNS)
         self._flusher = _Flusher(self._file)
 
-    def write_tick(self, time_s: float, phase: str, rows: list[list[Any]]) -> None:
-        """Write one tick: each row holds the columns after ``time_s`` and ``phase``."""
-        stamp = f"{time_s:.4f}"
-        self._writer.writerows([stamp, phase, *row] for row in rows)
+    def write_tick(self, time_s: float, phase: str, vehicles: list[tuple[str, int, str]],
+                   numbers: np.ndarray, status: list[tuple[str, int, float]]) -> None:
+        """Write one tick's rows.
+
+        Args:
+            vehicles: per row (name, system id, role).
+            numbers: ``(rows, len(NUMERIC_COLUMNS))`` in :data:`NUMERIC_COLUMNS` order (nan: none).
+            status: per row (mode label, armed 0/1, link age s).
+        """
+        head = f"{time_s:.4f},{phase},"
+        lines = [f"{head}{name},{system_id},{role},{_NUMBER_FORMAT % tuple(row)},{mode},{armed},{age:.3f}\n"
+                 for (name, system_id, role), row, (mode, armed, age) in zip(vehicles, numbers.tolist(), status)]
+        self._file.write("".join(lines))
         self._flusher.maybe_flush()
 
     def close(self) -> None:
