@@ -6,8 +6,11 @@ A tick is what the supervisor does per control period for n vehicles:
   (``MavlinkEndpoint.datagram_received`` → routing by system id → ``FleetState.handle``);
 - law: ``compute_setpoints`` ((10) on the Section 4 path graph extended to n, limits, (23),
   frames) on the whole fleet at once;
-- encode + send: one SET_ATTITUDE_TARGET per vehicle packed by pymavlink and sent with
-  ``sendto`` to a real loopback socket.
+- encode + send: one SET_ATTITUDE_TARGET per vehicle packed and sent with ``sendto`` to a real
+  loopback socket;
+- csv: the tick's rows of ``controller.csv``.
+
+Every frame in and out is also written to its vehicle's ``.tlog``, as in a flight.
 
 The kernel-to-asyncio receive cost is measured separately in the same process (datagrams
 blasted at a real endpoint, time until the event loop has delivered them all) and added per
@@ -24,8 +27,11 @@ from __future__ import annotations
 
 import asyncio
 import os
+import shutil
 import socket
+import tempfile
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -41,6 +47,7 @@ from ftf_offboard.supervisor.autopilot import Px4Autopilot  # noqa: E402
 from ftf_offboard.supervisor.clock import WallClock  # noqa: E402
 from ftf_offboard.supervisor.controller import Formation, Limits, compute_setpoints  # noqa: E402
 from ftf_offboard.supervisor.links import Links  # noqa: E402
+from ftf_offboard.supervisor.logs import RunLogs  # noqa: E402
 from ftf_offboard.supervisor.state import FleetState  # noqa: E402
 from ftf_offboard.trajectories import paper_leader  # noqa: E402
 
@@ -112,7 +119,8 @@ def baseline_decode_s(repeats: int = 20000) -> float:
 
 
 async def tick_costs(n: int) -> dict[str, np.ndarray]:
-    """Per-tick seconds of decode, law, encode+send over :data:`TICKS` ticks for ``n`` vehicles."""
+    """Per-tick seconds of decode, law, encode+send and the CSV row over :data:`TICKS` ticks for
+    ``n`` vehicles, with every frame also written to its vehicle's .tlog (as in a flight)."""
     rng = np.random.default_rng(n)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
@@ -120,7 +128,11 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
     vehicles = _vehicle_configs(n)
     clock = WallClock()
     state = FleetState([Px4Autopilot() for _ in range(n)], clock, None, [v.origin_enu_m for v in vehicles])
-    links = await Links.open(vehicles, state)
+    log_dir = Path(tempfile.mkdtemp(prefix="ftf-bench-"))
+    logs = RunLogs(log_dir, [v.name for v in vehicles])
+    links = await Links.open(vehicles, state, logs.tlogs)
+    identities = [(v.name, v.system_id, "commanded") for v in vehicles]
+    statuses = [("OFFBOARD", 1, 0.0)] * n
     sink_address = sink.getsockname()
     endpoint_of = [links.endpoints[i // VEHICLES_PER_PORT] for i in range(n)]
     for i, frame in enumerate(_heartbeats(n)):
@@ -132,7 +144,7 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
     leader = paper_leader()
     autopilot = Px4Autopilot()
     yaw = np.zeros(n)
-    costs = {"decode": [], "law": [], "encode_send": []}
+    costs: dict[str, list[float]] = {"decode": [], "law": [], "encode_send": [], "csv": []}
     batches = [_telemetry_frames(n, 20 * (k + 1), rng) for k in range(8)]
     for k in range(TICKS):
         frames = batches[k % len(batches)]
@@ -148,18 +160,26 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
             mask, thrust = autopilot.attitude_target_thrust(thrust_normalized)
             links.send_attitude_target(i, k / RATE_HZ, mask, quaternion, thrust)
         t3 = time.perf_counter()
+        numbers = np.column_stack([state.positions_enu(), state.velocities_enu(), state.euler_enu(),
+                                   setpoints.errors, setpoints.error_rates, setpoints.mu, setpoints.mu_limited,
+                                   setpoints.euler_enu, setpoints.thrust, np.zeros((n, 3))])
+        logs.csv.write_tick(k / RATE_HZ, "formation", identities, numbers, statuses)
+        t4 = time.perf_counter()
         costs["decode"].append(t1 - t0)
         costs["law"].append(t2 - t1)
         costs["encode_send"].append(t3 - t2)
+        costs["csv"].append(t4 - t3)
         try:
             while True:
                 sink.recv(4096)
         except BlockingIOError:
             pass
     links.close()
+    logs.close()
+    shutil.rmtree(log_dir)
     sink.close()
     result = {name: np.array(values) for name, values in costs.items()}
-    result["tick"] = result["decode"] + result["law"] + result["encode_send"]
+    result["tick"] = result["decode"] + result["law"] + result["encode_send"] + result["csv"]
     return result
 
 
@@ -199,7 +219,8 @@ def main() -> None:
     print(f"asyncio receive + decode + deliver, per datagram (incl. the sender's sendto): {receive * 1e6:.1f} µs "
           f"= {receive / baseline:.1f}× baseline")
     print()
-    header = f"{'n':>5} | {'decode p50/p99 ms':>18} | {'law p50/p99 ms':>16} | {'encode+send p50/p99 ms':>22} | {'tick p50/p99 ms':>16} | {'tick p99 / n':>12} | {'p99 / baseline':>14}"
+    header = (f"{'n':>5} | {'decode p50/p99 ms':>18} | {'law p50/p99 ms':>16} | {'encode+send p50/p99 ms':>22} | "
+              f"{'csv p50/p99 ms':>16} | {'tick p50/p99 ms':>16} | {'tick p99 / n':>12} | {'p99 / baseline':>14}")
     print(header)
     print("-" * len(header))
     ticks: dict[int, np.ndarray] = {}
@@ -209,7 +230,8 @@ def main() -> None:
         p = {name: np.percentile(values, [50, 99]) * 1e3 for name, values in costs.items()}
         tick_p99 = p["tick"][1] / 1e3
         print(f"{n:>5} | {p['decode'][0]:8.3f}/{p['decode'][1]:<9.3f} | {p['law'][0]:7.3f}/{p['law'][1]:<8.3f} | "
-              f"{p['encode_send'][0]:10.3f}/{p['encode_send'][1]:<11.3f} | {p['tick'][0]:7.3f}/{p['tick'][1]:<8.3f} | "
+              f"{p['encode_send'][0]:10.3f}/{p['encode_send'][1]:<11.3f} | {p['csv'][0]:7.3f}/{p['csv'][1]:<8.3f} | "
+              f"{p['tick'][0]:7.3f}/{p['tick'][1]:<8.3f} | "
               f"{tick_p99 / n * 1e6:9.1f} µs | {tick_p99 / baseline:12.0f}×")
     print()
     for label, q in (("p50", 50), ("p99", 99)):
