@@ -31,7 +31,7 @@ import numpy as np
 from ftf_offboard import frames
 from ftf_offboard.config import FlightConfig
 from ftf_offboard.supervisor import failsafe
-from ftf_offboard.supervisor.autopilot import FlightMode
+from ftf_offboard.supervisor.autopilot import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, FlightMode
 from ftf_offboard.supervisor.controller import Formation, tracking_formation
 from ftf_offboard.supervisor.links import Links
 from ftf_offboard.supervisor.state import MSG_ATTITUDE, MSG_LOCAL_POSITION_NED, FleetState
@@ -59,6 +59,9 @@ pitch for ψ_d, so a vehicle still turning would push its thrust the wrong way."
 TAKEOFF_SETTLE_TIMEOUT_S = 10.0
 """The formation starts at most this long after the takeoff reference stopped, seconds."""
 LAND_TIMEOUT_S = 90.0
+MAV_RESULT_NAMES = {1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED", 5: "IN_PROGRESS",
+                    6: "CANCELLED"}
+"""COMMAND_ACK results other than ACCEPTED (0), by value (MAVLink common.xml MAV_RESULT)."""
 """Longest wait for every landing vehicle to disarm, seconds."""
 
 
@@ -188,6 +191,7 @@ class Sequencer:
         """Advance the sequence at ``now_s`` and return what this tick streams."""
         if not self.record.phases:
             self._enter(Phase.CONNECT, now_s)
+        self._relay_status_texts(now_s)
         self._watch_health(now_s)
         self._watch_safety(now_s)
         if self.stop_reason and self.phase not in (Phase.LAND, Phase.DONE):
@@ -209,6 +213,19 @@ class Sequencer:
 
     def _idle(self) -> TickPlan:
         return TickPlan(self._indices(Role.COMMANDED), None, None)
+
+    def _relay_status_texts(self, now_s: float) -> None:
+        """The vehicles' STATUSTEXT messages ("Failsafe activated", "Arming denied: …") as events."""
+        for vehicle, events in enumerate(self.state.events):
+            for text in events.texts:
+                self._event(f"{now_s:.2f} s: {self.config.vehicles[vehicle].name} says: {text}")
+            events.texts.clear()
+
+    def _refusals(self, vehicles: np.ndarray, command: int) -> str:
+        """", last answer …" for the vehicles whose latest COMMAND_ACK to ``command`` refused it."""
+        answers = [f"{self.config.vehicles[i].name} {MAV_RESULT_NAMES.get(result, result)}"
+                   for i in vehicles if (result := self.state.events[i].acks.get(command)) not in (None, 0)]
+        return f", last answer: {', '.join(answers)}" if answers else ""
 
     def _watch_health(self, now_s: float) -> None:
         """Staleness and mode watchdogs for the vehicles we command or land."""
@@ -328,7 +345,9 @@ class Sequencer:
         if not pending and self._indices(Role.COMMANDED).size:
             self._enter(Phase.ARM, now_s)
         elif now_s - self.phase_start_s > MODE_TIMEOUT_S:
-            self._fail(f"OFFBOARD not reached within {MODE_TIMEOUT_S:g} s", now_s)
+            waiting = np.array([i for i in self._indices(Role.COMMANDED) if not self.tracks[i].seen_external], dtype=np.intp)
+            self._fail(f"OFFBOARD not reached within {MODE_TIMEOUT_S:g} s"
+                       f"{self._refusals(waiting, MAV_CMD_DO_SET_MODE)}", now_s)
         return self._idle()
 
     def _arm(self, now_s: float) -> TickPlan:
@@ -341,7 +360,8 @@ class Sequencer:
             self._start_takeoff(now_s)
             return self._takeoff_step(now_s)
         if now_s - self.phase_start_s > MODE_TIMEOUT_S:
-            self._fail(f"not every vehicle armed within {MODE_TIMEOUT_S:g} s", now_s)
+            self._fail(f"not every vehicle armed within {MODE_TIMEOUT_S:g} s"
+                       f"{self._refusals(commanded[~armed[commanded]], MAV_CMD_COMPONENT_ARM_DISARM)}", now_s)
         return self._idle()
 
     def _start_takeoff(self, now_s: float) -> None:
