@@ -198,3 +198,33 @@ def test_vehicles_sharing_one_connection_are_told_apart_by_system_id(children, t
         system_ids = {m.get_srcSystem() for m in tlog_messages(run_dir / f"{name}.tlog")} - {SUPERVISOR_SYSTEM_ID}
         assert system_ids == {vehicle["system_id"]}, (name, system_ids)
     assert summary["results"]["overall"]["final_error_m"] < 5e-2
+
+
+def test_with_the_land_policy_a_follower_cut_off_from_the_leader_is_landed(children, tmp_path: Path) -> None:
+    """Path uav1–uav2–uav3 pinned at uav1: losing uav2 cuts uav3 off; ``on_disconnect = "land"``."""
+    base = free_udp_port_block(7)
+    supervisor_port_uav2 = base + 6
+    relay = LinkCutter(vehicle_side_port=base + 1, supervisor_port=supervisor_port_uav2)
+    try:
+        start_simulator(children, base, base + 3)
+        run_dir = tmp_path / "run"
+        config = write_config(tmp_path, base, duration_s=14.0, leader_altitude_m=2.0,
+                              vehicle_ports=[base, supervisor_port_uav2, base + 2])
+        config.write_text(config.read_text().replace('on_disconnect = "repin"', 'on_disconnect = "land"'))
+        flight = start_flight(children, config, run_dir)
+        wait_for_rows(run_dir, formation_converged, flight)
+        relay.cut()
+        code, stderr = finish(flight)
+    finally:
+        relay.close()
+    assert code == 1, stderr[-2000:]
+    summary = run_summary(run_dir)
+    assert summary["vehicles"]["uav2"]["role"] == "lost"
+    assert any("uav3 landing: cut off from the leader" in event for event in summary["events"])
+    for name in ("uav1", "uav3"):
+        assert summary["vehicles"][name]["role"] == "landed" and summary["vehicles"][name]["reason"] == "disarmed"
+    with (run_dir / "controller.csv").open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    cut_off_at = min(float(r["time_s"]) for r in rows if r["vehicle"] == "uav3" and r["role"] == "landing")
+    assert [r for r in rows if r["vehicle"] == "uav1" and r["role"] == "commanded"
+            and r["phase"] == "formation" and float(r["time_s"]) > cut_off_at + 1.0]
