@@ -160,7 +160,7 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
             mask, thrust = autopilot.attitude_target_thrust(thrust_normalized)
             links.send_attitude_target(i, k / RATE_HZ, mask, quaternion, thrust)
         t3 = time.perf_counter()
-        numbers = np.column_stack([state.positions_enu(), state.velocities_enu(), state.euler_enu(),
+        numbers = np.column_stack([state.positions_enu(), state.velocities_enu(), state.euler_enu(), state.rates_flu(),
                                    setpoints.errors, setpoints.error_rates, setpoints.mu, setpoints.mu_limited,
                                    setpoints.euler_enu, setpoints.thrust, np.zeros((n, 3))])
         logs.csv.write_tick(k / RATE_HZ, "formation", identities, numbers, statuses)

@@ -7,6 +7,8 @@ curve beside it) and writes into RUN_DIR:
 - ``fig3_positions.png``: x, y, z of each vehicle against time (Figure 3);
 - ``fig4_attitudes.png``: roll, pitch, yaw measured and commanded (Figure 4);
 - ``fig5_velocities.png``: velocities (Figure 5);
+- ``fig6_rates.png``: body angular rates p, q, r from ATTITUDE (Figure 6 shows the Euler-angle
+  rates, equal to these near level flight);
 - ``formation_error.png``: ‖e_i‖ of (11) per vehicle on a log axis, with the pure simulation's
   max_i ‖e_i‖ when available: the objective (5) and the comparison the demo reports;
 - ``thrust.png``: the normalized thrust sent.
@@ -118,6 +120,17 @@ def plot_run(run_dir: Path) -> list[Path]:
         axes[0].set_title(title)
         axes[-1].set_xlabel("time (s)")
         save(fig, filename)
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for axis, key, label in zip(axes, ("p_radps", "q_radps", "r_radps"), ("p (roll rate)", "q (pitch rate)", "r (yaw rate)")):
+        for name, c in data.items():
+            axis.plot(c["time_s"], np.degrees(c[key]), label=name)
+        axis.set_ylabel(f"{label} (deg/s)")
+        axis.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize="small")
+    axes[0].set_title("Body angular rates, FLU axes (cf. paper Fig. 6)")
+    axes[-1].set_xlabel("time (s)")
+    save(fig, "fig6_rates.png")
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for axis, key in zip(axes, ("roll", "pitch", "yaw")):

@@ -245,7 +245,7 @@ class Flight:
         leader = np.full(3, np.nan)
         if plan.leader is not None:
             leader = plan.leader[0] + (plan.formation.leader_shift if plan.formation is not None else 0.0)
-        numbers = np.column_stack([positions, state.velocities_enu(), state.euler_enu(), control,
+        numbers = np.column_stack([positions, state.velocities_enu(), state.euler_enu(), state.rates_flu(), control,
                                    np.broadcast_to(leader, (n, 3))])
         identities: list[tuple[str, int, str]] = []
         statuses: list[tuple[str, int, float]] = []

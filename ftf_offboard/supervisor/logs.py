@@ -34,14 +34,15 @@ _TLOG_TIMESTAMP = struct.Struct(">Q")
 CSV_COLUMNS: tuple[str, ...] = (
     "time_s", "phase", "vehicle", "system_id", "role",
     "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-    "roll_rad", "pitch_rad", "yaw_rad",
+    "roll_rad", "pitch_rad", "yaw_rad", "p_radps", "q_radps", "r_radps",
     "ex_m", "ey_m", "ez_m", "ex_dot_mps", "ey_dot_mps", "ez_dot_mps",
     "mux_mps2", "muy_mps2", "muz_mps2", "mux_lim_mps2", "muy_lim_mps2", "muz_lim_mps2",
     "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "thrust_sp",
     "leader_x_m", "leader_y_m", "leader_z_m",
     "mode", "armed", "link_age_s",
 )
-"""Columns of ``controller.csv``; positions and angles are ENU/FLU in the formation frame."""
+"""Columns of ``controller.csv``; positions and angles are ENU/FLU in the formation frame, body
+rates p, q, r about the FLU axes."""
 
 
 class _Flusher:
@@ -77,7 +78,7 @@ class TlogWriter:
 
 
 NUMERIC_COLUMNS = CSV_COLUMNS[5:-3]
-"""The numeric block of a row, from ``x_m`` to ``leader_z_m`` (28 columns)."""
+"""The numeric block of a row, from ``x_m`` to ``leader_z_m`` (31 columns)."""
 _NUMBER_FORMAT = ",".join(["%.6g"] * len(NUMERIC_COLUMNS))
 
 

@@ -70,6 +70,7 @@ class FleetState:
         self.position_ned = np.zeros((n, 3))
         self.velocity_ned = np.zeros((n, 3))
         self.euler_ned = np.zeros((n, 3))
+        self.rates_frd = np.zeros((n, 3))
         self.position_time_s = [-math.inf] * n
         """Vehicle time of each latest LOCAL_POSITION_NED, s (plain lists: touched per message)."""
         self.attitude_time_s = [-math.inf] * n
@@ -98,6 +99,7 @@ class FleetState:
         if message_id == MSG_ATTITUDE:
             m = message
             self.euler_ned[vehicle] = (m.roll, m.pitch, m.yaw)  # type: ignore[attr-defined]
+            self.rates_frd[vehicle] = (m.rollspeed, m.pitchspeed, m.yawspeed)  # type: ignore[attr-defined]
             self.attitude_time_s[vehicle] = m.time_boot_ms / _MS_PER_S  # type: ignore[attr-defined]
             self._sampled(vehicle)
         elif message_id == MSG_LOCAL_POSITION_NED:
@@ -176,6 +178,10 @@ class FleetState:
     def euler_enu(self) -> np.ndarray:
         """``(n, 3)`` attitudes as ENU/FLU Z-Y-X Euler angles, radians."""
         return frames.euler_ned_to_enu(self.euler_ned)
+
+    def rates_flu(self) -> np.ndarray:
+        """``(n, 3)`` body angular rates about FLU axes, rad/s (ATTITUDE's FRD rates converted)."""
+        return frames.frd_to_flu(self.rates_frd)
 
     def armed(self) -> np.ndarray:
         """``(n,)`` armed flag of each vehicle's latest heartbeat (False before one)."""
