@@ -26,7 +26,8 @@ def test_tlog_frames_read_back_with_pymavlink(tmp_path: Path) -> None:
         messages.append(message)
     assert [m.x for m in messages] == [0.0, 1.0, 2.0, 3.0, 4.0]
     assert all(m.get_srcSystem() == 3 for m in messages)
-    assert all(abs(m._timestamp - messages[0]._timestamp) < 60 for m in messages)
+    stamps = [m._timestamp for m in messages]
+    assert stamps == sorted(stamps) and stamps[0] > 1.6e9   # Unix seconds from the 8-byte µs prefix
 
 
 def test_px4_adapter_decodes_heartbeats_and_encodes_offboard_arm_land() -> None:
