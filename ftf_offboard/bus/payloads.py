@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-COMMANDS = ("land", "leave", "hold")
-"""Commands the supervisor takes: ``land`` (every vehicle, or the one named), ``leave`` (the
-named vehicle leaves the formation and lands), ``hold`` (the leader stops where it is)."""
+COMMANDS = ("land", "leave")
+"""Commands the supervisor takes: ``land`` (every vehicle, or the one named) and ``leave`` (the
+named vehicle leaves the formation and lands; the others regroup on the leader)."""
 
 MAX_PAYLOAD_BYTES = 65536
 """Larger payloads are refused unread."""

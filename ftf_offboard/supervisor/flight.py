@@ -30,6 +30,7 @@ from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import ActuatorLimits
 from ftf_offboard.metrics import convergence_time
 from ftf_offboard.supervisor.autopilot import autopilot_named
+from ftf_offboard.supervisor.bus_link import SupervisorBus, apply_command, fleet_on_bus, fleet_snapshot
 from ftf_offboard.supervisor.clock import Clock, VehicleClock, WallClock
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, idle_setpoints
 from ftf_offboard.supervisor.links import Links
@@ -132,6 +133,8 @@ class Flight:
             raise UsageError(f"{config.source}: vehicles: {error}; the supervisor flies px4 for now") from None
         self._interrupts = 0
         self._history = _ErrorHistory(len(vehicles))
+        self._last_error_m: float | None = None
+        self._bus: SupervisorBus | None = None
         self._events_shown = 0
 
     async def run(self) -> FlightResult:
@@ -146,7 +149,13 @@ class Flight:
             links = await Links.open(config.vehicles, state, self.logs.tlogs)
             sequencer = Sequencer(config, state, links)
             self._install_signals(sequencer)
-            await self._loop(clock, state, links, sequencer)
+            flying = sequencer
+            async with fleet_on_bus(
+                config,
+                lambda: fleet_snapshot(clock.now(), state, flying, self.names, self._last_error_m),
+                lambda command: apply_command(command, flying, self.names),
+            ) as self._bus:
+                await self._loop(clock, state, links, sequencer)
             interrupted = self._interrupts > 0
         finally:
             self._remove_signals()
@@ -265,6 +274,7 @@ class Flight:
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
             self._history.add(sequencer.formation_time(now), plan.vehicles, setpoints.errors)
             error_max = float(np.linalg.norm(setpoints.errors, axis=1).max())
+        self._last_error_m = error_max
         events = sequencer.record.events
         for text in events[self._events_shown:]:
             self.status.message(text)
@@ -283,6 +293,8 @@ class Flight:
             summary["failure"] = "the links did not open"
             return summary
         summary["links"] = links.counters()
+        if self._bus is not None:
+            summary["mqtt"] = self._bus.counters()
         record = sequencer.record
         for i, (vehicle, track) in enumerate(zip(config.vehicles, sequencer.tracks)):
             mode = state.modes[i]

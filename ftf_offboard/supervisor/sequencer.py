@@ -149,6 +149,7 @@ class Sequencer:
         self._membership: failsafe.Membership | None = None
         self._membership_key: tuple[int, ...] = ()
         self.formation_yaw = np.full(n, config.yaw.yaw_rad)
+        self._leave_requests: list[tuple[int, str]] = []
 
     # -- events from outside ------------------------------------------------------------------
 
@@ -157,6 +158,21 @@ class Sequencer:
         if not self.stop_reason:
             self.stop_reason = reason
             self._event(f"stop: {reason}")
+
+    def request_leave(self, vehicle: int, reason: str) -> None:
+        """Take one vehicle out of the formation and land it (an operator's command); the
+        others regroup on the leader as after a link loss. Acted on at the next tick."""
+        self._leave_requests.append((vehicle, reason))
+
+    def _serve_leave_requests(self, now_s: float) -> None:
+        requests, self._leave_requests = self._leave_requests, []
+        armed = self.state.armed()
+        for vehicle, reason in requests:
+            track = self.tracks[vehicle]
+            if track.role is Role.COMMANDED and armed[vehicle]:
+                self._land_vehicle(vehicle, now_s, reason)
+            elif track.role in (Role.COMMANDED, Role.WAITING):
+                self._leave(vehicle, Role.IDLE, reason, now_s)
 
     # -- helpers ------------------------------------------------------------------------------
 
@@ -194,6 +210,7 @@ class Sequencer:
         self._relay_status_texts(now_s)
         self._watch_health(now_s)
         self._watch_safety(now_s)
+        self._serve_leave_requests(now_s)
         if self.stop_reason and self.phase not in (Phase.LAND, Phase.DONE):
             self._begin_landing(now_s)
         handler = {

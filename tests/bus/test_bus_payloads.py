@@ -38,7 +38,7 @@ def test_commands_validate_against_the_formation() -> None:
     assert decode_command("c", b'{"command": "land"}', ("a", "b")).vehicle is None
     assert decode_command("c", b'{"command": "leave", "vehicle": "b"}', ("a", "b")).vehicle == "b"
     for payload, message in [
-        (b'{"command": "flip"}', "must be one of land, leave, hold"),
+        (b'{"command": "flip"}', "must be one of land, leave"),
         (b'{"command": "leave"}', "needs field 'vehicle'"),
         (b'{"command": "land", "vehicle": "z"}', "names no vehicle"),
         (b'{"command": "land", "speed": 3}', "unknown field"),

@@ -1,0 +1,180 @@
+"""The supervisor on the MQTT bus: fleet states and status out, operator commands in.
+
+:class:`SupervisorBus` runs beside the control loop as its own task. It never touches the
+control path: it reads a :class:`FleetSnapshot` (taken by the flight, between ticks) at
+``rate_hz`` and publishes it, and hands every validated command to a callback that the flight
+turns into sequencer requests. A broker that goes away costs telemetry, never the flight.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import aiomqtt
+import numpy as np
+
+from ftf_offboard.bus.bridge import MqttBridge
+from ftf_offboard.bus.payloads import CommandPayload, VehicleStatePayload
+
+if TYPE_CHECKING:
+    from ftf_offboard.config import FlightConfig
+    from ftf_offboard.supervisor.sequencer import Sequencer
+    from ftf_offboard.supervisor.state import FleetState
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PUBLISH_RATE_HZ = 10.0
+"""How often the fleet's states and the status are published, Hz (wall clock)."""
+
+
+@dataclass(frozen=True)
+class FleetSnapshot:
+    """What the bus publishes of one instant of the flight.
+
+    Attributes:
+        time_s: the supervisor's clock.
+        phase: the sequencer's phase (``connect`` … ``done``).
+        names: vehicle names, config order.
+        positions_enu, velocities_enu: ``(n, 3)`` formation frame, m and m/s (NaN before the
+            first LOCAL_POSITION_NED).
+        yaw_enu: ``(n,)`` radians.
+        modes: flight mode labels as each autopilot reports them.
+        armed: ``(n,)`` booleans.
+        in_formation: ``(n,)`` booleans, True while the consensus law flies the vehicle.
+        formation_error_m: max_i ‖e_i‖ over the vehicles in formation, or None outside it.
+    """
+
+    time_s: float
+    phase: str
+    names: list[str]
+    positions_enu: np.ndarray
+    velocities_enu: np.ndarray
+    yaw_enu: np.ndarray
+    modes: list[str]
+    armed: np.ndarray
+    in_formation: np.ndarray
+    formation_error_m: float | None
+
+
+class SupervisorBus:
+    """Publishes snapshots and forwards commands until cancelled."""
+
+    def __init__(
+        self,
+        bridge: MqttBridge,
+        snapshot: Callable[[], FleetSnapshot],
+        on_command: Callable[[CommandPayload], None],
+        rate_hz: float = DEFAULT_PUBLISH_RATE_HZ,
+    ) -> None:
+        self.bridge = bridge
+        self.snapshot = snapshot
+        self.on_command = on_command
+        self.period_s = 1.0 / rate_hz
+        self.published = 0
+        self.publish_errors = 0
+
+    def counters(self) -> dict[str, int | str]:
+        """For the run summary: what was published and what was refused."""
+        return {
+            "broker": str(self.bridge.broker),
+            "published_snapshots": self.published,
+            "publish_errors": self.publish_errors,
+            "rejected_commands": self.bridge.rejected,
+        }
+
+    async def run(self) -> None:
+        """Publish every ``period_s`` and forward commands as they arrive; runs until cancelled."""
+        commands = asyncio.create_task(self._forward_commands(), name="mqtt-commands-forward")
+        try:
+            while True:
+                await self.publish_once()
+                await asyncio.sleep(self.period_s)
+        finally:
+            commands.cancel()
+
+    async def publish_once(self) -> None:
+        """Publish one snapshot: each vehicle's state, then the status."""
+        snap = self.snapshot()
+        try:
+            for i, name in enumerate(snap.names):
+                if not np.all(np.isfinite(snap.positions_enu[i])):
+                    continue
+                await self.bridge.publish_state(
+                    VehicleStatePayload(
+                        name=name,
+                        time_s=snap.time_s,
+                        position_enu=snap.positions_enu[i],
+                        velocity_enu=np.nan_to_num(snap.velocities_enu[i]),
+                        yaw_rad=float(np.nan_to_num(snap.yaw_enu[i])),
+                        mode=snap.modes[i],
+                        armed=bool(snap.armed[i]),
+                        in_formation=bool(snap.in_formation[i]),
+                    )
+                )
+            members = [n for n, flying in zip(snap.names, snap.in_formation) if flying]
+            await self.bridge.publish_status(snap.time_s, snap.phase, snap.formation_error_m, members)
+            self.published += 1
+        except aiomqtt.MqttError as error:
+            self.publish_errors += 1
+            if self.publish_errors == 1:
+                log.warning("mqtt broker %s: publishing failed (%s); the flight goes on", self.bridge.broker, error)
+
+    async def _forward_commands(self) -> None:
+        while True:
+            self.on_command(await self.bridge.commands.get())
+
+
+def fleet_snapshot(now_s: float, state: FleetState, sequencer: Sequencer, names: list[str],
+                   formation_error_m: float | None) -> FleetSnapshot:
+    """The snapshot of the flight at ``now_s``, from the supervisor's state cache."""
+    from ftf_offboard.supervisor.sequencer import Role  # noqa: PLC0415 - avoids an import cycle
+
+    return FleetSnapshot(
+        time_s=now_s,
+        phase=sequencer.phase.value,
+        names=names,
+        positions_enu=state.positions_enu(),
+        velocities_enu=state.velocities_enu(),
+        yaw_enu=state.euler_enu()[:, 2],
+        modes=[mode.label if mode is not None else "" for mode in state.modes],
+        armed=state.armed(),
+        in_formation=np.array([track.role is Role.COMMANDED for track in sequencer.tracks]),
+        formation_error_m=formation_error_m,
+    )
+
+
+def apply_command(command: CommandPayload, sequencer: Sequencer, names: list[str]) -> None:
+    """Turn an operator's command into a sequencer request.
+
+    ``land`` without a vehicle lands the formation; ``land`` or ``leave`` naming a vehicle
+    takes that one out of the formation and lands it while the others regroup on the leader.
+    """
+    if command.vehicle is None:
+        sequencer.request_stop(f"mqtt: {command.command}")
+        return
+    vehicle = names.index(command.vehicle)
+    sequencer.request_leave(vehicle, f"mqtt: {command.command} {command.vehicle}")
+
+
+@contextlib.asynccontextmanager
+async def fleet_on_bus(config: FlightConfig, snapshot: Callable[[], FleetSnapshot],
+                       on_command: Callable[[CommandPayload], None]) -> AsyncIterator[SupervisorBus | None]:
+    """The flight's MQTT bus while the block runs, or None when the config has no ``[mqtt]``."""
+    if config.mqtt is None:
+        yield None
+        return
+    async with MqttBridge(config.mqtt.broker, config.mqtt.topics, tuple(config.names)) as bridge:
+        bus = SupervisorBus(bridge, snapshot, on_command)
+        task = asyncio.create_task(bus.run(), name="mqtt-bus")
+        try:
+            yield bus
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            await bus.publish_once()

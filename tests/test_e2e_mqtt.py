@@ -1,0 +1,76 @@
+"""End to end over MQTT: a real mosquitto broker, the built-in simulator and ``ftf-offboard fly``
+as child processes. An operator client watches the fleet's states and status on the bus,
+takes one vehicle out of the formation with a ``leave`` command, then lands the rest."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+from typing import Any
+
+import aiomqtt
+import pytest
+
+from conftest import free_udp_port_block
+from e2e_flights import finish, run_summary, start_flight, start_simulator, write_config
+from ftf_offboard.bus import Topics, decode_state
+
+pytestmark = pytest.mark.timeout(300)
+WAIT_S = 150.0
+
+
+def test_operator_watches_the_fleet_and_commands_it_over_mqtt(children: Any, mosquitto_broker: tuple[str, int], tmp_path: Path) -> None:
+    host, port = mosquitto_broker
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3)
+    config = write_config(tmp_path, base, duration_s=120.0, leader_altitude_m=2.0)
+    config.write_text(config.read_text() + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "e2e"\n')
+    run_dir = tmp_path / "run"
+    flight = start_flight(children, config, run_dir)
+    topics = Topics("e2e")
+    seen_states: dict[str, Any] = {}
+    statuses: list[dict[str, Any]] = []
+
+    async def operator() -> None:
+        async with aiomqtt.Client(host, port) as client:
+            await client.subscribe(topics.all_states)
+            await client.subscribe(topics.status)
+            left = landing = False
+            async with asyncio.timeout(WAIT_S):
+                async for message in client.messages:
+                    topic = message.topic.value
+                    if topic == topics.status:
+                        status = json.loads(message.payload)  # type: ignore[arg-type]
+                        statuses.append(status)
+                        error = status["formation_error_m"]
+                        if not left and status["phase"] == "formation" and error is not None and error < 0.05:
+                            await client.publish(topics.commands, b'{"command": "flip"}', qos=1)
+                            await client.publish(topics.commands, b'{"command": "leave", "vehicle": "uav3"}', qos=1)
+                            left = True
+                        elif left and not landing and "uav3" not in status["in_formation"] and status["phase"] == "formation":
+                            await client.publish(topics.commands, b'{"command": "land"}', qos=1)
+                            landing = True
+                        elif status["phase"] == "done":
+                            return
+                    else:
+                        name = topics.vehicle_of_state_topic(topic)
+                        assert name is not None
+                        seen_states[name] = decode_state(topic, message.payload)  # type: ignore[arg-type]
+
+    asyncio.run(operator())
+    code, stderr = finish(flight)
+    summary = run_summary(run_dir)
+
+    assert set(seen_states) == {"uav1", "uav2", "uav3"}
+    assert all(s.mode for s in seen_states.values())
+    phases = [s["phase"] for s in statuses]
+    assert "formation" in phases and phases[-1] == "done"
+    assert any(set(s["in_formation"]) == {"uav1", "uav2"} for s in statuses)
+    assert summary["vehicles"]["uav3"]["role"] == "landed", summary["vehicles"]["uav3"]
+    assert any("mqtt" in event and "uav3" in event for event in summary["events"])
+    assert "mqtt" in summary["outcome"]
+    for name in ("uav1", "uav2", "uav3"):
+        assert summary["vehicles"][name]["reason"] == "disarmed", (name, summary["vehicles"][name])
+    assert summary["mqtt"]["rejected_commands"] == 1
+    assert code == 0, stderr[-2000:]
