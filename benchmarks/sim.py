@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import os
-import socket
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -26,28 +25,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ftf_offboard.mavlink.px4 import Px4Mode  # noqa: E402
+from ftf_offboard.ports import free_udp_port_block  # noqa: E402
 from ftf_offboard.sim import Swarm, SwarmOptions  # noqa: E402
 
 FLEET_SIZES = (1, 3, 10, 100)
 SIMULATED_SECONDS = {1: 3.0, 3: 3.0, 10: 2.0, 100: 1.0}
-
-
-def _free_block(count: int) -> int:
-    """First of ``count`` consecutive free loopback UDP ports (away from PX4's 14540–14550)."""
-    for base in range(41000, 60000, count + 7):
-        sockets = []
-        try:
-            for port in range(base, base + count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                sockets.append(s)
-                s.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in sockets:
-                s.close()
-    raise RuntimeError("no free UDP port block")
 
 
 def baseline_pack_us(repeats: int = 20000) -> float:
@@ -62,7 +44,7 @@ def baseline_pack_us(repeats: int = 20000) -> float:
 
 async def measure(count: int, seconds: float, flying: bool) -> tuple[float, float, int]:
     """(real-time factor, CPU s per simulated s, messages sent) for ``count`` vehicles."""
-    base = _free_block(2 * count)
+    base = free_udp_port_block(2 * count)
     options = SwarmOptions(count=count, target_base_port=base, bind_base_port=base + count,
                            params={"MIS_TAKEOFF_ALT": 1.0})
     swarm = Swarm(options)

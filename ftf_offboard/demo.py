@@ -22,14 +22,11 @@ import dataclasses
 import importlib.resources
 import json
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +37,9 @@ from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
 from ftf_offboard.mavlink.connection import parse_connection_url
 from ftf_offboard.metrics import convergence_time
+from ftf_offboard.ports import LOOPBACK, free_udp_port_block
 
-HOST = "127.0.0.1"
+HOST = LOOPBACK
 PHYSICS_RATE_HZ = 1000
 """The simulator's physics and attitude-loop rate; the pure simulation uses the same step."""
 SPEED_OUTSIDE_LOCKSTEP = 4.0
@@ -49,7 +47,6 @@ SPEED_OUTSIDE_LOCKSTEP = 4.0
 faster than real time; the supervisor's vehicle clock follows it, so nothing changes but the wait."""
 SIM_READY_TIMEOUT_S = 30.0
 SIM_STOP_TIMEOUT_S = 5.0
-PX4_FIXED_PORTS = range(14540, 14551)
 THRESHOLDS_M = (5e-2, 1e-2)
 """Formation-error thresholds of the summary's convergence times, metres."""
 STEADY_STATE_WINDOW_S = 5.0
@@ -76,29 +73,6 @@ def embedded_config() -> FlightConfig:
     resource = importlib.resources.files("ftf_offboard") / "data" / "section4.toml"
     with importlib.resources.as_file(resource) as path:
         return load_config(path, probe_ports=False)
-
-
-def free_port_block(count: int, avoid: Sequence[int] = ()) -> int:
-    """First of ``count`` consecutive UDP ports all free on 127.0.0.1, away from PX4's ports."""
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(20000, 60000 - count)
-        ports = range(base, base + count)
-        if any(p in PX4_FIXED_PORTS or p in avoid for p in ports):
-            continue
-        sockets: list[socket.socket] = []
-        try:
-            for port in ports:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                sockets.append(s)
-                s.bind((HOST, port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in sockets:
-                s.close()
-    raise UsageError(f"no block of {count} free UDP ports found on {HOST}")
 
 
 def config_for_ports(config: FlightConfig, target_base_port: int, origin: GeodeticOrigin,
@@ -272,8 +246,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--port-base: expected a port from 1024 to {65535 - 2 * count}, got {args.port_base}")
         target_port, bind_port = args.port_base, args.port_base + count
     else:
-        target_port = free_port_block(count)
-        bind_port = free_port_block(count, avoid=range(target_port, target_port + count))
+        target_port = free_udp_port_block(count)
+        bind_port = free_udp_port_block(count, avoid=range(target_port, target_port + count))
     home = PX4_SITL_HOME
     config = config_for_ports(base_config, target_port, home, args.duration)
     run_dir = args.out if args.out is not None else new_run_dir(Path("runs"), prefix="demo-")

@@ -1,4 +1,5 @@
-"""Shared test helpers: free UDP ports on 127.0.0.1 and child processes that are always stopped.
+"""Shared test helpers: free ports on 127.0.0.1, child processes that are always stopped, and a
+real MQTT broker.
 
 Tests never use PX4's fixed ports 14540–14550: every socket a test opens lives on a block of
 ports found free here, so two runs on one machine cannot cross.
@@ -7,7 +8,6 @@ ports found free here, so two runs on one machine cannot cross.
 from __future__ import annotations
 
 import os
-import random
 import signal
 import socket
 import subprocess
@@ -16,47 +16,13 @@ from collections.abc import Iterator, Sequence
 
 import pytest
 
+from ftf_offboard.ports import LOOPBACK, free_tcp_port, free_udp_port_block
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-_PX4_FIXED_PORTS = range(14540, 14551)
-_LOCALHOST = "127.0.0.1"
-
-
-def _block_is_free(base: int, count: int) -> bool:
-    """True when ``count`` consecutive UDP ports from ``base`` can all be bound on loopback."""
-    sockets: list[socket.socket] = []
-    try:
-        for port in range(base, base + count):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sockets.append(s)
-            s.bind((_LOCALHOST, port))
-        return True
-    except OSError:
-        return False
-    finally:
-        for s in sockets:
-            s.close()
-
-
-def free_udp_port_block(count: int = 1) -> int:
-    """Return the first of ``count`` consecutive free UDP ports on 127.0.0.1.
-
-    Ports are drawn at random from 20000–59999, away from PX4's 14540–14550 and from the
-    kernel's ephemeral range, and checked by binding each one.
-    """
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(20000, 60000 - count)
-        if any(p in _PX4_FIXED_PORTS for p in range(base, base + count)):
-            continue
-        if _block_is_free(base, count):
-            return base
-    raise RuntimeError(f"no block of {count} free UDP ports found on {_LOCALHOST}")
-
 
 @pytest.fixture
 def udp_ports() -> "type[free_udp_port_block]":
-    """The :func:`free_udp_port_block` function, as a fixture."""
+    """:func:`ftf_offboard.ports.free_udp_port_block`, as a fixture."""
     return free_udp_port_block  # type: ignore[return-value]
 
 
@@ -109,16 +75,6 @@ def children() -> Iterator[ChildProcesses]:
         group.stop_all()
 
 
-def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (the kernel's pick, never 14540–14550)."""
-    while True:
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            s.bind((_LOCALHOST, 0))
-            port = s.getsockname()[1]
-        if port not in _PX4_FIXED_PORTS:
-            return port
-
-
 @pytest.fixture
 def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> Iterator[tuple[str, int]]:
     """A real mosquitto broker on a free port of 127.0.0.1, stopped after the test.
@@ -134,7 +90,7 @@ def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> 
     port = free_tcp_port()
     config = os.path.join(os.fspath(tmp_path), "mosquitto.conf")
     with open(config, "w", encoding="utf-8") as f:
-        f.write(f"listener {port} {_LOCALHOST}\nallow_anonymous true\npersistence false\n")
+        f.write(f"listener {port} {LOOPBACK}\nallow_anonymous true\npersistence false\n")
     log_file = open(os.path.join(os.fspath(tmp_path), "mosquitto.log"), "w", encoding="utf-8")  # noqa: SIM115
     broker = children.start([binary, "-c", config], stdout=log_file, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 10.0
@@ -142,14 +98,14 @@ def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> 
         if broker.poll() is not None:
             pytest.fail(f"mosquitto exited with code {broker.returncode}; see {log_file.name}")
         try:
-            with socket.create_connection((_LOCALHOST, port), timeout=0.2):
+            with socket.create_connection((LOOPBACK, port), timeout=0.2):
                 break
         except OSError:
             time.sleep(0.05)
     else:
-        pytest.fail(f"mosquitto did not listen on {_LOCALHOST}:{port}")
+        pytest.fail(f"mosquitto did not listen on {LOOPBACK}:{port}")
     try:
-        yield _LOCALHOST, port
+        yield LOOPBACK, port
     finally:
         children.stop_all()
         log_file.close()

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 from ftf_offboard.config import load_config, parse_config
 from ftf_offboard.errors import UsageError
 from ftf_offboard.preflight import check_plan_fits_safety

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from e2e_flights import WAIT_LIMIT_S, run_summary
 
-from conftest import free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 
 
 def test_demo_flies_section4_like_the_pure_simulation_and_lands(children, tmp_path: Path) -> None:

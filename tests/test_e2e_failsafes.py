@@ -27,7 +27,7 @@ from e2e_flights import (
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from conftest import free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 from ftf_offboard.mavlink.px4 import Px4Mode
 
 

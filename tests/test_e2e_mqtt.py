@@ -12,7 +12,7 @@ from typing import Any
 import aiomqtt
 import pytest
 
-from conftest import free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 from e2e_flights import finish, run_summary, start_flight, start_simulator, write_config
 from ftf_offboard.bus import Topics, decode_state
 

@@ -10,7 +10,7 @@ import aiomqtt
 import numpy as np
 import pytest
 
-from conftest import free_tcp_port
+from ftf_offboard.ports import free_tcp_port
 from ftf_offboard.bus import Topics, VehicleStatePayload, decode_state
 from ftf_offboard.bus.agent import AgentSpec, agent_acceleration
 from ftf_offboard.bus.agent_link import AgentLink

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ftf_offboard.frames import attitude_quaternion_ned
 from ftf_offboard.sim import Swarm, SwarmOptions
-from tests.conftest import free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 
 GCS_SYSTEM_ID = 245
 GCS_COMPONENT_ID = 190

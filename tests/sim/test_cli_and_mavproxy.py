@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import ChildProcesses, free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
+from tests.conftest import ChildProcesses
 
 pytestmark = pytest.mark.timeout(60)
 

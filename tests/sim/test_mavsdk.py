@@ -19,7 +19,7 @@ from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync  # noqa: E40
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
 from ftf_offboard.sim import Swarm, SwarmOptions  # noqa: E402
-from tests.conftest import free_udp_port_block  # noqa: E402
+from ftf_offboard.ports import free_udp_port_block  # noqa: E402
 
 FAST_LANDING = {"MPC_LAND_SPEED": 2.0, "LNDMC_TRIG_TIME": 0.3, "COM_DISARM_LAND": 0.5}
 

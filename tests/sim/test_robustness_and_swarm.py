@@ -9,7 +9,7 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from tests.conftest import free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 from tests.sim.conftest import Client, fly_for, lockstep_step, running_swarm, start_offboard
 
 pytestmark = pytest.mark.timeout(60)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 
 SECTION4 = Path(__file__).resolve().parents[2] / "ftf_offboard" / "data" / "section4.toml"
 
