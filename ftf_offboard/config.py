@@ -71,6 +71,14 @@ TOP_LEVEL_TABLES = (
 MAX_DURATION_S = 86_400.0
 """Longest flight or leader duration accepted, seconds (one day: a typo, not a mission)."""
 DURATION_RANGE = Range(0.0, MAX_DURATION_S, low_open=True)
+MAX_LEADER_ANGULAR_RATE_RAD_S = 100.0
+"""Bound on a periodic leader's |ω|, rad/s: far beyond any flyable formation (the safety
+checks refuse much less), but it keeps every derived speed and acceleration finite."""
+LEADER_ANGULAR_RATE_RANGE = Range(-MAX_LEADER_ANGULAR_RATE_RAD_S, MAX_LEADER_ANGULAR_RATE_RAD_S)
+MAX_SIZE_M = 100_000.0
+"""Bound on a formation's or a leader curve's size (radius, spacing, half-width), metres: no
+formation is 100 km across, and it keeps the pre-flight plan checks' numbers finite."""
+SIZE_RANGE = Range(0.0, MAX_SIZE_M, low_open=True)
 
 MIN_CONTROL_RATE_HZ = 2.0
 """PX4 leaves OFFBOARD when setpoints arrive slower than 2 Hz (COM_OF_LOSS_T proof of life)."""
@@ -391,8 +399,8 @@ def _offsets(formation: Table, names: tuple[str, ...]) -> tuple[np.ndarray, str]
         expected = f"shape = one of {', '.join(SHAPES)}, or a [formation.offsets] table"
         raise formation.error("shape", f"missing field: expected {expected}")
     shape = formation.string("shape", choices=SHAPES)
-    spacing_m = formation.optional_number("spacing_m", POSITIVE)
-    radius_m = formation.optional_number("radius_m", POSITIVE) if shape == "polygon" else None
+    spacing_m = formation.optional_number("spacing_m", SIZE_RANGE)
+    radius_m = formation.optional_number("radius_m", SIZE_RANGE) if shape == "polygon" else None
     first_angle_deg = formation.number("first_angle_deg", 90.0) if shape == "polygon" else 90.0
     heading_deg = formation.number("heading_deg", 0.0) if shape in ("line", "grid") else 0.0
     columns = formation.optional_integer("columns", Range(1, None)) if shape == "grid" else None
@@ -476,13 +484,13 @@ def _leader(table: Table) -> Trajectory:
         trajectory = LineTrajectory(table.vector3("start"), table.vector3("velocity_mps"), duration_s)
     elif kind == "circle":
         trajectory = CircleTrajectory(
-            table.vector3("center"), table.number("radius_m", within=POSITIVE),
+            table.vector3("center"), table.number("radius_m", within=SIZE_RANGE),
             _angular_rate(table),
             math.radians(table.number("phase_deg", 0.0)), duration_s,
         )
     elif kind == "lemniscate":
         trajectory = LemniscateTrajectory(
-            table.vector3("center"), table.number("half_width_m", within=POSITIVE),
+            table.vector3("center"), table.number("half_width_m", within=SIZE_RANGE),
             _angular_rate(table), math.radians(table.number("phase_deg", 0.0)), duration_s,
         )
     else:
@@ -503,8 +511,9 @@ def _used_by_other_variants(variants: dict[str, tuple[str, ...]], chosen: str, s
 
 
 def _angular_rate(table: Table) -> float:
-    """``angular_rate_rad_s``: ω of a periodic leader, rad/s, non-zero (its sign sets the turn)."""
-    rate = table.number("angular_rate_rad_s")
+    """``angular_rate_rad_s``: ω of a periodic leader, rad/s, non-zero (its sign sets the turn),
+    at most :data:`MAX_LEADER_ANGULAR_RATE_RAD_S` in magnitude."""
+    rate = table.number("angular_rate_rad_s", within=LEADER_ANGULAR_RATE_RANGE)
     if rate == 0.0:
         raise table.error("angular_rate_rad_s", "expected a non-zero rate (use kind = \"hold\" to stay put)")
     return rate

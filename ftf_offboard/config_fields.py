@@ -9,7 +9,9 @@ read, so a typo is an error instead of a silently ignored setting.
 from __future__ import annotations
 
 import difflib
+import json
 import math
+import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -73,6 +75,11 @@ def _type_name(value: Any) -> str:
     return type(value).__name__
 
 
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+(\[\d+\])*")
+"""A TOML bare key, possibly with array indices (``edges[1]``); anything else is quoted in
+messages."""
+
+
 class Table:
     """One TOML table being read, by ``source`` (the file) and ``path`` (dotted, "" for the root)."""
 
@@ -83,10 +90,15 @@ class Table:
         self._read: set[str] = set()
 
     def field(self, key: str | None = None) -> str:
-        """The dotted name of ``key`` in this table (the table's own name without a key)."""
+        """The dotted name of ``key`` in this table (the table's own name without a key).
+
+        A key that is not a bare TOML key (letters, digits, ``_``, ``-``) is shown quoted with
+        escapes, as TOML writes it, so a key holding a newline cannot break the one-line error.
+        """
         if key is None:
             return self.path or "(top level)"
-        return f"{self.path}.{key}" if self.path else key
+        shown = key if _BARE_KEY.fullmatch(key) else json.dumps(key)
+        return f"{self.path}.{shown}" if self.path else shown
 
     def error(self, key: str | None, message: str) -> UsageError:
         """A one-line UsageError: ``FILE: FIELD: MESSAGE``."""

@@ -50,6 +50,17 @@ def _vector3(name: str, value: Sequence[float]) -> Vector3:
     return items  # type: ignore[return-value]
 
 
+def _check_periodic(size_m: float, size_name: str, angular_rate_rad_s: float, phase_rad: float) -> None:
+    """A periodic curve's size, rate and phase are finite, and so is its peak acceleration
+    (size·ω², up to twice that for the lemniscate): a rate like 1e154 rad/s would overflow."""
+    if not (math.isfinite(size_m) and size_m > 0.0):
+        raise ValueError(f"{size_name} must be > 0, got {size_m!r}")
+    if not (math.isfinite(angular_rate_rad_s) and math.isfinite(phase_rad)):
+        raise ValueError("angular_rate_rad_s and phase_rad must be finite")
+    if not math.isfinite(2.0 * size_m * angular_rate_rad_s * angular_rate_rad_s):
+        raise ValueError(f"{size_name} {size_m!r} at {angular_rate_rad_s!r} rad/s gives an infinite acceleration")
+
+
 def _check_duration(duration_s: float | None) -> None:
     """Raise ValueError unless ``duration_s`` is None or a finite number > 0."""
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
@@ -125,10 +136,7 @@ class CircleTrajectory:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center", _vector3("center", self.center))
-        if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
-            raise ValueError(f"radius_m must be > 0, got {self.radius_m!r}")
-        if not (math.isfinite(self.angular_rate_rad_s) and math.isfinite(self.phase_rad)):
-            raise ValueError("angular_rate_rad_s and phase_rad must be finite")
+        _check_periodic(self.radius_m, "radius_m", self.angular_rate_rad_s, self.phase_rad)
         _check_duration(self.duration_s)
 
     def sample(self, t: float) -> Sample:
@@ -164,10 +172,7 @@ class LemniscateTrajectory:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center", _vector3("center", self.center))
-        if not (math.isfinite(self.half_width_m) and self.half_width_m > 0.0):
-            raise ValueError(f"half_width_m must be > 0, got {self.half_width_m!r}")
-        if not (math.isfinite(self.angular_rate_rad_s) and math.isfinite(self.phase_rad)):
-            raise ValueError("angular_rate_rad_s and phase_rad must be finite")
+        _check_periodic(self.half_width_m, "half_width_m", self.angular_rate_rad_s, self.phase_rad)
         _check_duration(self.duration_s)
 
     def sample(self, t: float) -> Sample:

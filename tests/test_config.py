@@ -168,6 +168,11 @@ BAD_CONFIGS = [
      "vehicles[1].hover_thrust: expected a number in (0, 1), got 1.2"),
     ("zero rate", _append("[control]\nrate_hz = 0"), "control.rate_hz: expected a number in (2, 1000], got 0"),
     ("unknown key", _replace("kp = 3.5", "kpp = 3.5"), "control.gains.kpp: unknown key (did you mean 'kp'?)"),
+    # Both found by the fuzz test below: a rate whose ω² overflowed inside the leader's sample(),
+    # and a quoted key holding a newline that split the error over two lines.
+    ("leader rate that overflows", _replace("angular_rate_rad_s = -0.2", "angular_rate_rad_s = 1.34e154"),
+     "leader.angular_rate_rad_s: expected a number in [-100, 100], got 1.34e+154"),
+    ("key with a newline", _replace("kp = 3.5", '"k\\np" = 3.5'), 'control.gains."k\\np": unknown key'),
     ("misspelt section", _append("[failsafes]\ntelemetry_timeout_s = 1.0"), "failsafes: unknown table (did you mean 'failsafe'?)"),
     ("unknown section", _append("[telemetry]\nrate = 1"), "telemetry: unknown table (expected one of: control, failsafe, formation, leader, mission, mqtt, origin, "
      "safety, vehicles)"),
