@@ -11,6 +11,7 @@ import asyncio
 import signal
 import sys
 
+from ftf_offboard import aio
 from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
 from ftf_offboard.sim.swarm import Swarm, SwarmOptions
@@ -136,4 +137,4 @@ async def _serve(options: SwarmOptions) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Run the swarm until SIGINT/SIGTERM; 0 on a clean stop, 1 if the simulator itself failed."""
-    return asyncio.run(_serve(options_from_args(args)))
+    return aio.run(_serve(options_from_args(args)))

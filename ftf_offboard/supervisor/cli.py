@@ -9,11 +9,11 @@ formation, 2 bad input, 130 interrupted (after landing).
 from __future__ import annotations
 
 import argparse
-import asyncio
 import sys
 import time
 from pathlib import Path
 
+from ftf_offboard import aio
 from ftf_offboard.config import FlightConfig, load_config
 from ftf_offboard.supervisor.flight import CLOCKS, Flight, FlightResult
 
@@ -42,7 +42,7 @@ def new_run_dir(log_dir: Path, prefix: str = "") -> Path:
 
 def fly(config: FlightConfig, run_dir: Path, clock: str, show_status: bool = True) -> FlightResult:
     """Fly ``config`` with logs in ``run_dir``; blocks until every vehicle is down."""
-    return asyncio.run(Flight(config, run_dir, clock, sys.stderr, show_status).run())
+    return aio.run(Flight(config, run_dir, clock, sys.stderr, show_status).run())
 
 
 def report(result: FlightResult) -> str:
