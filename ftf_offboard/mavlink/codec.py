@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import operator
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -195,9 +195,7 @@ def pack_unsigned(message: Any, sequence: int, source_system: int, source_compon
     signing (trailing zero bytes of the payload are trimmed, as MAVLink 2 requires).
     """
     message_id = message.get_msgId()  # not ``message.id``: some messages have a field named id
-    layout = _layout_for(message_id)
-    if layout is None:
-        raise ValueError(f"message id {message_id} is not in the dialect")
+    layout = _required_layout(message_id)
     values = layout.wire_values(message)
     if not layout.flat:
         flattened: list[Any] = []
@@ -207,7 +205,19 @@ def pack_unsigned(message: Any, sequence: int, source_system: int, source_compon
             else:
                 flattened.extend(value)
         values = flattened
-    payload = layout.unpacker.pack(*values)
+    return pack_wire_values(message_id, values, sequence, source_system, source_component)
+
+
+def pack_wire_values(message_id: int, wire_values: Sequence[Any], sequence: int, source_system: int,
+                     source_component: int) -> bytes:
+    """Encode a message straight from its payload values, in wire order with arrays flattened
+    (as ``message_class.unpacker`` lists them), as one unsigned MAVLink 2 frame.
+
+    The hot send path of the supervisor: no message object is built. Byte-identical to packing
+    the same message with pymavlink.
+    """
+    layout = _required_layout(message_id)
+    payload = layout.unpacker.pack(*wire_values)
     end = len(payload)
     while end > 1 and payload[end - 1] == 0:
         end -= 1
@@ -215,3 +225,16 @@ def pack_unsigned(message: Any, sequence: int, source_system: int, source_compon
         _MARKER_V2, end, 0, 0, sequence, source_system, source_component, message_id & 0xFFFF, message_id >> 16
     ) + payload[:end]
     return body + frame_checksum(body, layout.crc_extra).to_bytes(2, "little")
+
+
+def message_from_wire_values(message_id: int, wire_values: Sequence[Any]) -> Any:
+    """The pymavlink message object whose payload is ``wire_values`` (wire order, flattened)."""
+    layout = _required_layout(message_id)
+    return layout.message_class(*layout.to_arguments(tuple(wire_values)))
+
+
+def _required_layout(message_id: int) -> _Layout:
+    layout = _layout_for(message_id)
+    if layout is None:
+        raise ValueError(f"message id {message_id} is not in the dialect")
+    return layout

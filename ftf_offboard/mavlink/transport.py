@@ -21,14 +21,14 @@ import asyncio
 import logging
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.errors import UsageError
-from ftf_offboard.mavlink.codec import decode_unsigned, pack_unsigned
+from ftf_offboard.mavlink.codec import decode_unsigned, message_from_wire_values, pack_unsigned, pack_wire_values
 
 log = logging.getLogger(__name__)
 
@@ -264,6 +264,17 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             frame = bytes(message.pack(codec))
         else:
             frame = pack_unsigned(message, codec.seq, codec.srcSystem, codec.srcComponent)
+        codec.seq = (codec.seq + 1) % 256
+        return frame
+
+    def pack_wire_values(self, message_id: int, wire_values: Sequence[Any]) -> bytes:
+        """Like :meth:`pack`, from the payload values in wire order (arrays flattened) instead of
+        a message object: the cheapest way to send one message type many times a second."""
+        codec = self.codec
+        if self._signing:
+            frame = bytes(message_from_wire_values(message_id, wire_values).pack(codec))
+        else:
+            frame = pack_wire_values(message_id, wire_values, codec.seq, codec.srcSystem, codec.srcComponent)
         codec.seq = (codec.seq + 1) % 256
         return frame
 

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20.common import MAVLINK_MSG_ID_SET_ATTITUDE_TARGET as MSG_SET_ATTITUDE_TARGET
+
 from ftf_offboard.config import VehicleConfig
 from ftf_offboard.errors import UsageError
 from ftf_offboard.mavlink.connection import ConnectionSpec
@@ -123,10 +125,12 @@ class Links:
         return self._routes[vehicle].address is not None
 
     def _send(self, vehicle: int, message: Any) -> None:
+        self._send_frame(vehicle, self._routes[vehicle].endpoint.pack(message))
+
+    def _send_frame(self, vehicle: int, frame: bytes) -> None:
         route = self._routes[vehicle]
         if route.address is None:
             return
-        frame = route.endpoint.pack(message)
         route.endpoint.send_frame(frame, route.address)
         if route.tlog is not None:
             route.tlog.write(frame)
@@ -139,10 +143,14 @@ class Links:
                              quaternion: Sequence[float], thrust: float) -> None:
         """SET_ATTITUDE_TARGET to the vehicle's autopilot component."""
         route = self._routes[vehicle]
-        message = route.endpoint.codec.set_attitude_target_encode(
-            int(time_s * _SECONDS_TO_MS) & 0xFFFFFFFF, route.system_id, route.component_id,
-            type_mask, quaternion, 0.0, 0.0, 0.0, thrust)
-        self._send(vehicle, message)
+        if route.address is None:
+            return
+        w, x, y, z = quaternion
+        # SET_ATTITUDE_TARGET's payload in wire order: time, q[4], body rates (unused: the
+        # type mask ignores them), thrust, target system and component, type mask.
+        self._send_frame(vehicle, route.endpoint.pack_wire_values(MSG_SET_ATTITUDE_TARGET, (
+            int(time_s * _SECONDS_TO_MS) & 0xFFFFFFFF, w, x, y, z, 0.0, 0.0, 0.0, thrust,
+            route.system_id, route.component_id, type_mask)))
 
     def send_command(self, vehicle: int, command: CommandLong, confirmation: int = 0) -> None:
         """COMMAND_LONG to the vehicle's autopilot component."""

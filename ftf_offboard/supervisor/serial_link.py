@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import asyncio
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from pymavlink import mavutil
 
 from ftf_offboard.errors import UsageError
+from ftf_offboard.mavlink.codec import message_from_wire_values
 from ftf_offboard.mavlink.connection import ConnectionSpec
 from ftf_offboard.mavlink.transport import LinkCounters
 
@@ -72,6 +73,10 @@ class SerialEndpoint:
         frame = bytes(message.pack(self.codec))
         self.codec.seq = (self.codec.seq + 1) % 256
         return frame
+
+    def pack_wire_values(self, message_id: int, wire_values: Sequence[Any]) -> bytes:
+        """:meth:`pack` of the message whose payload values (wire order) are ``wire_values``."""
+        return self.pack(message_from_wire_values(message_id, wire_values))
 
     def send_frame(self, frame: bytes, addr: object = None) -> None:
         """Write one frame to the device (the address is the device itself)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import random
 import struct
 from typing import Any
@@ -11,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ftf_offboard.mavlink.codec import decode_unsigned, pack_unsigned
-from ftf_offboard.mavlink.transport import new_codec
+from ftf_offboard.mavlink.codec import decode_unsigned, message_from_wire_values, pack_unsigned, pack_wire_values
+from ftf_offboard.mavlink.transport import MavlinkEndpoint, new_codec
 
 _INT_RANGES = {
     "uint8_t": (0, 2**8 - 1), "int8_t": (-(2**7), 2**7 - 1),
@@ -98,3 +99,38 @@ def test_unknown_message_object_cannot_be_packed() -> None:
 
     with pytest.raises(ValueError, match="not in the dialect"):
         pack_unsigned(Fake(), 0, 1, 1)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 255))
+def test_packing_from_wire_values_equals_packing_the_message(seed: int, sequence: int) -> None:
+    """Every message of the dialect: its unpacked payload, packed again from the values alone,
+    is the same frame, and message_from_wire_values rebuilds the same message."""
+    rng = random.Random(seed)
+    reference = new_codec(9, 1)
+    for cls in MESSAGE_CLASSES:
+        message = _message(cls, rng, 0.3)
+        reference.seq = sequence
+        expected = bytes(message.pack(reference))
+        values = cls.unpacker.unpack(bytes(message._payload) + bytes(cls.unpacker.size - len(message._payload)))
+        assert pack_wire_values(cls.id, values, sequence, 9, 1) == expected, cls.msgname
+        rebuilt = message_from_wire_values(cls.id, values)
+        reference.seq = sequence
+        assert bytes(rebuilt.pack(reference)) == expected, cls.msgname
+
+
+def test_endpoint_packs_wire_values_signed_or_not() -> None:
+    values = (1234, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.55, 1, 1, 7)
+    signed_codec = new_codec(255, 190, signing_key=bytes(range(32)))
+
+    async def scenario() -> None:
+        for key in (None, bytes(range(32))):
+            endpoint = await MavlinkEndpoint.open(source_system=255, source_component=190,
+                                                  on_message=lambda m, a: None, signing_key=key)
+            frame = endpoint.pack_wire_values(mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, values)
+            decoded = (signed_codec if key else new_codec(1, 1)).decode(bytearray(frame))
+            assert (decoded.thrust, decoded.type_mask, decoded.q) == (pytest.approx(0.55), 7, [1.0, 0.0, 0.0, 0.0])
+            assert bool(frame[2] & mavlink2.MAVLINK_IFLAG_SIGNED) == (key is not None)
+            endpoint.close()
+
+    asyncio.run(scenario())
