@@ -112,6 +112,18 @@ def compute_setpoints(positions: np.ndarray, velocities: np.ndarray, formation: 
     mu = consensus_acceleration(positions, velocities, formation.graph, formation.offsets,
                                 leader_position, leader[1], leader[2], formation.gains,
                                 formation.scheme)
+    return setpoints_from_acceleration(errors, error_rates, mu, yaw_enu, limits, g)
+
+
+def setpoints_from_acceleration(errors: np.ndarray, error_rates: np.ndarray, mu: np.ndarray,
+                                yaw_enu: np.ndarray, limits: Limits,
+                                g: float = STANDARD_GRAVITY_MPS2) -> Setpoints:
+    """The setpoints of limits → (23) for ``n`` desired accelerations μ_i of (10), ``(n, 3)``.
+
+    ``errors`` and ``error_rates`` (e_i, ė_i of (11)) are only recorded. A distributed agent
+    computes its own μ_i from the neighbours it hears and flies it through here, exactly as
+    :func:`compute_setpoints` flies the centralized law's rows.
+    """
     mu_limited = limit_acceleration(mu, limits.actuator, g)
     _, roll, pitch = thrust_attitude(mu_limited, yaw_enu, _UNIT_MASS_KG, g)
     thrust = np.clip(normalized_thrust(mu_limited, limits.hover_thrust, g),
