@@ -47,12 +47,18 @@ class Clock(Protocol):
         ``time_s`` of its own clock; return the sample's time on this clock."""
         ...
 
+    def shared_offset_s(self) -> float:
+        """What to add to this clock's time to get a time that other processes share (the
+        distributed agents agree on the formation start in it)."""
+        ...
+
 
 class WallClock:
     """Monotonic wall time in seconds since the clock was made; waits sleep to absolute deadlines."""
 
     def __init__(self) -> None:
         self._epoch = time.monotonic()
+        self._unix_epoch = time.time()
 
     def now(self) -> float:
         """Seconds since this clock was created."""
@@ -68,6 +74,11 @@ class WallClock:
     def observe(self, vehicle: int, time_s: float) -> float:
         """Wall time does not follow the vehicles: a sample is as old as its arrival."""
         return self.now()
+
+    def shared_offset_s(self) -> float:
+        """Unix time of this clock's zero: agents on several computers need synchronised
+        system clocks (NTP, PTP)."""
+        return self._unix_epoch
 
 
 class VehicleClock:
@@ -129,6 +140,14 @@ class VehicleClock:
             if not self._pending:
                 self._reached.set()
         return t
+
+    def shared_offset_s(self) -> float:
+        """Minus the offset fixed at the first sample: shared time is the vehicles' own time.
+
+        Raises RuntimeError before any vehicle has reported a sample."""
+        if self._offset_s is None:
+            raise RuntimeError("the vehicle clock has no sample yet")
+        return -self._offset_s
 
     async def wait_until(self, target_s: float, participants: Iterable[int]) -> float:
         """Wait until every non-lagging participant has a sample at ≥ ``target_s``; return now.
