@@ -32,7 +32,8 @@ from ftf_offboard.metrics import convergence_time
 from ftf_offboard.supervisor.autopilot import autopilot_named
 from ftf_offboard.supervisor.bus_link import SupervisorBus, apply_command, fleet_on_bus, fleet_snapshot
 from ftf_offboard.supervisor.clock import Clock, VehicleClock, WallClock
-from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, idle_setpoints
+from ftf_offboard.supervisor.controller import Limits, Setpoints, idle_setpoints
+from ftf_offboard.supervisor.law_source import CentralizedLaw, LawSource
 from ftf_offboard.supervisor.links import Links
 from ftf_offboard.supervisor.logs import RunLogs
 from ftf_offboard.supervisor.sequencer import Phase, Role, Sequencer, TickPlan
@@ -108,15 +109,21 @@ class _ErrorHistory:
 
 
 class Flight:
-    """Fly ``config`` once, logging into ``run_dir``."""
+    """Fly ``config`` once, logging into ``run_dir``.
+
+    ``law`` gives the setpoints (:class:`CentralizedLaw` by default: the supervisor); a
+    distributed agent flies a one-vehicle config with its own :class:`LawSource`.
+    """
 
     def __init__(self, config: FlightConfig, run_dir: Path, clock_kind: str = "wall",
-                 status_stream: TextIO = sys.stderr, show_status: bool = True) -> None:
+                 status_stream: TextIO = sys.stderr, show_status: bool = True,
+                 law: LawSource | None = None) -> None:
         if clock_kind not in CLOCKS:
             raise ValueError(f"unknown clock {clock_kind!r}; valid: {', '.join(CLOCKS)}")
         self.config = config
         self.run_dir = run_dir
         self.clock_kind = clock_kind
+        self.law: LawSource = law if law is not None else CentralizedLaw()
         self.names = list(config.names)
         self.status = StatusDisplay(status_stream, show_status)
         self.logs = RunLogs(run_dir, self.names)
@@ -147,7 +154,7 @@ class Flight:
         interrupted = False
         try:
             links = await Links.open(config.vehicles, state, self.logs.tlogs)
-            sequencer = Sequencer(config, state, links)
+            sequencer = Sequencer(config, state, links, self.law.formation_gate)
             self._install_signals(sequencer)
             flying = sequencer
             async with fleet_on_bus(
@@ -193,6 +200,7 @@ class Flight:
         target = now
         internal_error: Exception | None = None
         while not sequencer.finished:
+            await self.law.before_tick(now, state, sequencer)
             try:
                 self._tick(now, state, links, sequencer)
             except Exception as error:  # noqa: BLE001 - land first, then report it
@@ -229,8 +237,8 @@ class Flight:
         if plan.formation is None or plan.leader is None:
             return idle_setpoints(vehicles.size, yaw, limits.thrust_min)
         positions = state.predicted_positions_enu(now, self.config.failsafe.telemetry_timeout_s)
-        return compute_setpoints(positions[vehicles], state.velocities_enu()[vehicles],
-                                 plan.formation, plan.leader, yaw, limits)
+        return self.law.setpoints(now, sequencer.phase, plan, positions[vehicles], state.velocities_enu()[vehicles],
+                                  yaw, limits)
 
     def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer) -> np.ndarray:
         if self.config.yaw.policy == "along_track" and plan.leader is not None:
@@ -317,6 +325,7 @@ class Flight:
             "formation_yaw_rad": sequencer.formation_yaw.tolist(),
             "results": self._history.summary(self.names),
         })
+        summary.update(self.law.summary())
         return summary
 
 

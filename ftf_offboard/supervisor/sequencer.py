@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,10 +131,25 @@ class FlightRecord:
     failure: str = ""
 
 
-class Sequencer:
-    """The phase machine of one flight (see the module docstring)."""
+FormationGate = Callable[[float], float | None]
+"""Given the time the takeoff settled (or timed out), the formation's start time, or None to
+keep hovering at the takeoff point; called every tick until it answers."""
 
-    def __init__(self, config: FlightConfig, state: FleetState, links: Links) -> None:
+
+def start_at_once(settled_s: float) -> float:
+    """The supervisor's gate: it commands every vehicle, so the formation starts as they settle."""
+    return settled_s
+
+
+class Sequencer:
+    """The phase machine of one flight (see the module docstring).
+
+    ``formation_gate`` decides when the formation starts once the takeoff has settled: at once
+    for the supervisor, at a time agreed over MQTT for a distributed agent.
+    """
+
+    def __init__(self, config: FlightConfig, state: FleetState, links: Links,
+                 formation_gate: FormationGate = start_at_once) -> None:
         n = len(config.vehicles)
         self.config = config
         self.state = state
@@ -150,6 +166,8 @@ class Sequencer:
         self._membership_key: tuple[int, ...] = ()
         self.formation_yaw = np.full(n, config.yaw.yaw_rad)
         self._leave_requests: list[tuple[int, str]] = []
+        self._formation_gate = formation_gate
+        self._settled_s: float | None = None
 
     # -- events from outside ------------------------------------------------------------------
 
@@ -405,15 +423,18 @@ class Sequencer:
             yaw_error = np.abs(frames.wrap_angle(self.state.euler_enu()[commanded, 2] - self.formation_yaw[commanded]))
             settled = bool((error < TAKEOFF_POSITION_TOLERANCE_M).all() and (speed < TAKEOFF_SPEED_TOLERANCE_MPS).all()
                            and (yaw_error < TAKEOFF_YAW_TOLERANCE_RAD).all())
-            if settled or elapsed >= reference.duration_s + TAKEOFF_SETTLE_TIMEOUT_S:
-                self._start_formation(now_s)
+            if self._settled_s is None and (settled or elapsed >= reference.duration_s + TAKEOFF_SETTLE_TIMEOUT_S):
+                self._settled_s = now_s
+            start_s = None if self._settled_s is None else self._formation_gate(self._settled_s)
+            if start_s is not None:
+                self._start_formation(start_s, now_s)
                 return self._formation_step(now_s)
         sub = Formation(formation.graph.without(np.flatnonzero(~np.isin(np.arange(self.state.count), commanded))),
                         formation.offsets[commanded], np.zeros(3), formation.gains)
         return TickPlan(commanded, sub, leader)
 
-    def _start_formation(self, now_s: float) -> None:
-        self.record.formation_start_s = now_s
+    def _start_formation(self, start_s: float, now_s: float) -> None:
+        self.record.formation_start_s = start_s
         self.record.formation_start_state = {
             "positions_enu_m": self.state.positions_enu().tolist(),
             "velocities_enu_mps": self.state.velocities_enu().tolist(),

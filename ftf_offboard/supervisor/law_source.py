@@ -1,0 +1,64 @@
+"""Where a flight's setpoints come from: the seam between the one-process supervisor and the
+distributed agents.
+
+:class:`~ftf_offboard.supervisor.flight.Flight` runs the same sequence, logs and failsafes in
+both modes; a :class:`LawSource` decides the rest. :class:`CentralizedLaw` (``ftf-offboard
+fly``) evaluates law (10) for every commanded vehicle at once from its own state cache;
+:class:`~ftf_offboard.supervisor.agent_law.AgentLaw` (``ftf-offboard agent``) flies one vehicle
+with row i of (10) from the neighbours it hears over MQTT.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints
+from ftf_offboard.supervisor.sequencer import Phase, Sequencer, TickPlan, start_at_once
+
+if TYPE_CHECKING:
+    from ftf_offboard.supervisor.state import FleetState
+
+
+class LawSource(Protocol):
+    """What a flight asks of its law, once per tick and once at the end."""
+
+    def formation_gate(self, settled_s: float) -> float | None:
+        """The formation's start time once the takeoff settled at ``settled_s``, or None to
+        keep hovering (see :data:`~ftf_offboard.supervisor.sequencer.FormationGate`)."""
+        ...
+
+    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer) -> None:
+        """Whatever the tick at ``now_s`` must wait for or tell others first."""
+        ...
+
+    def setpoints(self, now_s: float, phase: Phase, plan: TickPlan, positions: np.ndarray,
+                  velocities: np.ndarray, yaw_enu: np.ndarray, limits: Limits) -> Setpoints:
+        """The setpoints of the tick's commanded vehicles (``plan.formation`` is set)."""
+        ...
+
+    def summary(self) -> dict[str, Any]:
+        """What run.json records of this law beyond the flight's own summary."""
+        ...
+
+
+class CentralizedLaw:
+    """Law (10) on the configured graph for every commanded vehicle at once (the supervisor)."""
+
+    def formation_gate(self, settled_s: float) -> float | None:
+        """The supervisor commands every vehicle: the formation starts as they settle."""
+        return start_at_once(settled_s)
+
+    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer) -> None:
+        """Nothing to wait for: every state is in this process's cache."""
+
+    def setpoints(self, now_s: float, phase: Phase, plan: TickPlan, positions: np.ndarray,
+                  velocities: np.ndarray, yaw_enu: np.ndarray, limits: Limits) -> Setpoints:
+        """(10) → limits → (23) on the plan's formation (:func:`compute_setpoints`)."""
+        assert plan.formation is not None and plan.leader is not None
+        return compute_setpoints(positions, velocities, plan.formation, plan.leader, yaw_enu, limits)
+
+    def summary(self) -> dict[str, Any]:
+        """Nothing beyond the flight's summary."""
+        return {}
