@@ -5,6 +5,7 @@ Topic layout (``prefix`` defaults to ``ftf``, ``fleet`` names one formation)::
     {prefix}/{fleet}/vehicles/{name}/state   vehicle state, JSON (VehicleStatePayload)
     {prefix}/{fleet}/status                  supervisor phase and formation error, JSON
     {prefix}/{fleet}/commands                commands in, JSON (CommandPayload)
+    {prefix}/{fleet}/agents/{name}/ready     a distributed agent's takeoff settled, JSON (ReadyPayload)
 
 In distributed mode each vehicle's agent publishes its own state on its state topic and
 subscribes to its neighbours' state topics only: law (10) needs nothing else.

@@ -119,8 +119,8 @@ class NeighbourStates:
             if now - received <= self.stale_after_s and state.in_formation
         }
 
-    def all_at_least(self, time_s: float) -> bool:
-        """True when every neighbour has reported a state stamped at ``time_s`` or later."""
-        return all(
-            name in self._latest and self._latest[name][0].time_s >= time_s - 1e-9 for name in self.spec.neighbour_weights
-        )
+    def all_at_least(self, time_s: float, *, fresh_only: bool = False) -> bool:
+        """True when every neighbour (with ``fresh_only``: every one in :meth:`fresh`) has
+        reported a state stamped at ``time_s`` or later."""
+        names = self.fresh() if fresh_only else self.spec.neighbour_weights
+        return all(name in self._latest and self._latest[name][0].time_s >= time_s - 1e-9 for name in names)

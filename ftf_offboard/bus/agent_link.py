@@ -5,11 +5,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+from collections import Counter
 from typing import Any
 
 from ftf_offboard.bus.agent import AgentSpec, NeighbourStates
 from ftf_offboard.bus.bridge_address import BrokerAddress
-from ftf_offboard.bus.payloads import PayloadError, VehicleStatePayload, decode_state, encode_state
+from ftf_offboard.bus.payloads import (
+    PayloadError,
+    ReadyPayload,
+    VehicleStatePayload,
+    decode_ready,
+    decode_state,
+    encode_ready,
+    encode_state,
+)
 from ftf_offboard.bus.session import MqttSession
 from ftf_offboard.bus.topics import Topics
 
@@ -19,6 +28,10 @@ log = logging.getLogger(__name__)
 class AgentLink(MqttSession):
     """Subscribes to the state topics of ``spec``'s neighbours only and keeps
     :attr:`neighbours` current; bad payloads are counted in :attr:`rejected`, never raised.
+    :attr:`received_states` counts the state messages received, by the vehicle of their topic.
+
+    Also subscribes to every agent's ready topic and keeps the announced times in
+    :attr:`ready_times` (the formation start protocol of docs/mqtt.md).
 
     Use as ``async with AgentLink(broker, topics, spec) as link:``.
     """
@@ -29,14 +42,23 @@ class AgentLink(MqttSession):
         self.spec = spec
         self.neighbours = NeighbourStates(spec, stale_after_s)
         self.rejected = 0
+        self.received_states: Counter[str] = Counter()
+        self.ready_times: dict[str, float] = {}
         self._heard = asyncio.Event()
 
     def subscriptions(self) -> list[tuple[str, int]]:
-        """The neighbours' state topics, QoS 0 (a state is superseded by the next one)."""
-        return [(self.topics.state(name), 0) for name in self.spec.neighbour_weights]
+        """The neighbours' state topics, QoS 0 (a state is superseded by the next one), and
+        every agent's ready topic, QoS 1."""
+        states = [(self.topics.state(name), 0) for name in self.spec.neighbour_weights]
+        return [*states, (self.topics.all_ready, 1)]
 
     def handle(self, topic: str, payload: Any) -> None:
-        """Record a neighbour's state; count and log anything unusable."""
+        """Record a neighbour's state or an agent's ready time; count and log anything unusable."""
+        agent = self.topics.agent_of_ready_topic(topic)
+        if agent is not None:
+            self._handle_ready(topic, agent, payload)
+            return
+        self.received_states[self.topics.vehicle_of_state_topic(topic) or topic] += 1
         try:
             state = decode_state(topic, payload)
         except PayloadError as error:
@@ -50,19 +72,39 @@ class AgentLink(MqttSession):
         if self.neighbours.update(state):
             self._heard.set()
 
+    def _handle_ready(self, topic: str, agent: str, payload: Any) -> None:
+        try:
+            ready = decode_ready(topic, payload)
+        except PayloadError as error:
+            self.rejected += 1
+            log.warning("%s", error)
+            return
+        if ready.name != agent:
+            self.rejected += 1
+            log.warning("mqtt %s: field 'name' is %r, not the topic's agent", topic, ready.name)
+            return
+        self.ready_times[agent] = ready.time_s
+
     async def publish(self, state: VehicleStatePayload) -> None:
         """Publish this agent's own state."""
         await self.client.publish(self.topics.state(self.spec.name), encode_state(state), qos=0)
 
-    async def wait_for_neighbours_at(self, time_s: float, timeout_s: float) -> bool:
+    async def publish_ready(self, time_s: float) -> None:
+        """Announce that this agent's takeoff settled at ``time_s`` (shared time)."""
+        ready = ReadyPayload(self.spec.name, time_s)
+        await self.client.publish(self.topics.ready(self.spec.name), encode_ready(ready), qos=1)
+
+    async def wait_for_neighbours_at(self, time_s: float, timeout_s: float, *, fresh_only: bool = False) -> bool:
         """Wait until every neighbour has reported a state stamped ``time_s`` or later.
 
-        Returns False on timeout (the agent then uses whatever is fresh). This lets agents on
-        simulated vehicles step in lockstep over the broker.
+        With ``fresh_only``, only the neighbours currently fresh and in formation are waited
+        for (a stale one is left out of the sum anyway). Returns False on timeout (the agent
+        then uses whatever is fresh). This lets agents on simulated vehicles step in lockstep
+        over the broker.
         """
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
-        while not self.neighbours.all_at_least(time_s):
+        while not self.neighbours.all_at_least(time_s, fresh_only=fresh_only):
             remaining = deadline - loop.time()
             if remaining <= 0:
                 return False

@@ -48,6 +48,20 @@ class VehicleStatePayload:
 
 
 @dataclass(frozen=True)
+class ReadyPayload:
+    """A distributed agent's announcement that its vehicle hovers at its takeoff point.
+
+    Attributes:
+        name: the agent's vehicle name.
+        time_s: when the takeoff settled, on the time the agents share (the vehicles' own
+            time on the simulator, Unix time on real vehicles).
+    """
+
+    name: str
+    time_s: float
+
+
+@dataclass(frozen=True)
 class CommandPayload:
     """A command for the supervisor: one of :data:`COMMANDS`, optionally for one vehicle."""
 
@@ -140,3 +154,17 @@ def decode_command(topic: str, payload: bytes | bytearray | str, vehicles: tuple
     if unknown:
         raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
     return CommandPayload(command=command, vehicle=vehicle)
+
+
+def encode_ready(ready: ReadyPayload) -> bytes:
+    """JSON bytes of an agent's ready announcement."""
+    return json.dumps({"name": ready.name, "t": round(float(ready.time_s), 6)}, separators=(",", ":")).encode()
+
+
+def decode_ready(topic: str, payload: bytes | bytearray | str) -> ReadyPayload:
+    """Parse and validate an agent's ready announcement received on ``topic``."""
+    data = _load(topic, payload)
+    unknown = set(data) - {"name", "t"}
+    if unknown:
+        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
+    return ReadyPayload(name=_field(topic, data, "name", str), time_s=_field(topic, data, "t", float))

@@ -48,6 +48,23 @@ class Topics:
         """Where operators publish commands for the supervisor."""
         return f"{self.root}/commands"
 
+    def ready(self, agent: str) -> str:
+        """Where a distributed agent announces that its vehicle's takeoff has settled."""
+        return f"{self.root}/agents/{_check_level('agent name', agent)}/ready"
+
+    @property
+    def all_ready(self) -> str:
+        """Wildcard subscription for every agent's ready announcement."""
+        return f"{self.root}/agents/+/ready"
+
+    def agent_of_ready_topic(self, topic: str) -> str | None:
+        """The agent name in a ready topic of this fleet, or None for any other topic."""
+        head, tail = f"{self.root}/agents/", "/ready"
+        if topic.startswith(head) and topic.endswith(tail):
+            name = topic[len(head) : -len(tail)]
+            return name if name and "/" not in name else None
+        return None
+
     def vehicle_of_state_topic(self, topic: str) -> str | None:
         """The vehicle name in a state topic of this fleet, or None for any other topic."""
         head, tail = f"{self.root}/vehicles/", "/state"
