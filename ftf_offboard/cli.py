@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("ftf_offboard.paper_cli", "reproduce Section 4 of the paper: figures and results"),
     "sim": ("ftf_offboard.sim.cli", "host simulated PX4-like quadrotors on MAVLink/UDP"),
     "fly": ("ftf_offboard.supervisor.cli", "fly a formation from a TOML config"),
+    "agent": ("ftf_offboard.supervisor.agent_cli", "fly one vehicle of a formation as a distributed agent over MQTT"),
     "check": ("ftf_offboard.check", "validate a TOML config and print what it describes"),
     "plot": ("ftf_offboard.plot", "draw the paper's figures from a run directory's logs"),
 }

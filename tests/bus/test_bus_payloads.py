@@ -7,6 +7,7 @@ import pytest
 
 from ftf_offboard.bus import PayloadError, Topics, VehicleStatePayload, decode_command, decode_state, encode_state
 from ftf_offboard.bus.bridge import BrokerAddress, parse_broker_url
+from ftf_offboard.bus.payloads import ReadyPayload, decode_ready, encode_ready
 
 
 def test_state_round_trip() -> None:
@@ -62,3 +63,15 @@ def test_broker_urls() -> None:
     assert parse_broker_url("mqtt://broker") == BrokerAddress("broker", 1883)
     with pytest.raises(ValueError, match="expected mqtt://HOST"):
         parse_broker_url("tcp://x:1")
+
+
+def test_ready_announcements_round_trip_and_validate() -> None:
+    topics = Topics("lab")
+    topic = topics.ready("b")
+    assert topic == "ftf/lab/agents/b/ready" and topics.agent_of_ready_topic(topic) == "b"
+    assert topics.agent_of_ready_topic(topics.state("b")) is None
+    assert decode_ready(topic, encode_ready(ReadyPayload("b", 12.06))) == ReadyPayload("b", 12.06)
+    with pytest.raises(PayloadError, match=r"^mqtt ftf/lab/agents/b/ready: field 't' must be a finite number"):
+        decode_ready(topic, b'{"name": "b", "t": "soon"}')
+    with pytest.raises(PayloadError, match=r"unknown field\(s\) extra"):
+        decode_ready(topic, b'{"name": "b", "t": 1, "extra": 0}')
