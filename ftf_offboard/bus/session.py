@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 import aiomqtt
 
@@ -37,7 +37,7 @@ class MqttSession:
         """Take one incoming message; must not raise for bad payloads."""
         raise NotImplementedError
 
-    async def __aenter__(self) -> MqttSession:
+    async def __aenter__(self) -> Self:
         try:
             await self.client.__aenter__()
         except (aiomqtt.MqttError, OSError) as error:

@@ -77,8 +77,7 @@ async def fly_agent(config: FlightConfig, index: int, run_dir: Path, clock: str,
     assert config.mqtt is not None
     spec = agent_spec(config, index)
     timeout = config.failsafe.telemetry_timeout_s
-    link = AgentLink(config.mqtt.broker, config.mqtt.topics, spec, stale_after_s=timeout)
-    async with link:
+    async with AgentLink(config.mqtt.broker, config.mqtt.topics, spec, stale_after_s=timeout) as link:
         law = AgentLaw(link, spec, config.names, timeout)
         flight = Flight(one_vehicle_config(config, index), run_dir, clock, sys.stderr, show_status, law=law)
         return await flight.run()
