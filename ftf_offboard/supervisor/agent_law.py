@@ -66,13 +66,15 @@ class AgentLaw:
         self.neighbour_wait_timeouts = 0
 
     def formation_gate(self, settled_s: float) -> float | None:
-        """The latest ready time of every agent, on this agent's clock, once all have announced."""
+        """The latest ready time of every agent, on this agent's clock, once all have announced.
+
+        Every time is taken as the broker delivered it, this agent's own included (it hears
+        its own announcement too), so all agents compute the same start to the bit."""
         assert self._shared_offset_s is not None, "the takeoff settled before the vehicle was heard"
         if self._settled_s is None:
             self._settled_s = settled_s
             self._ready_shared_s = settled_s + self._shared_offset_s
         ready = {name: t for name, t in self.link.ready_times.items() if name in self.fleet}
-        ready[self.spec.name] = self._ready_shared_s  # type: ignore[assignment]
         if set(ready) != set(self.fleet):
             return None
         self._start_shared_s = max(ready.values())
@@ -114,7 +116,7 @@ class AgentLaw:
             return
         assert self._settled_s is not None
         if sequencer.phase is Phase.TAKEOFF and now_s - self._settled_s > AGREEMENT_TIMEOUT_S:
-            missing = sorted(set(self.fleet) - set(self.link.ready_times) - {self.spec.name})
+            missing = sorted(set(self.fleet) - set(self.link.ready_times))
             sequencer.abort(f"not every agent ready within {AGREEMENT_TIMEOUT_S:g} s: {', '.join(missing)}", now_s)
             return
         if now_s - self._last_ready_s >= READY_REPEAT_S:
