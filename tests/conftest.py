@@ -75,9 +75,9 @@ def children() -> Iterator[ChildProcesses]:
         group.stop_all()
 
 
-@pytest.fixture
-def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> Iterator[tuple[str, int]]:
-    """A real mosquitto broker on a free port of 127.0.0.1, stopped after the test.
+def start_mosquitto(children: ChildProcesses, directory: str) -> tuple[str, int, subprocess.Popen[str]]:
+    """Start a real mosquitto broker on a free port of 127.0.0.1 through ``children`` (which
+    stops it), logging into ``directory``; returns once it listens.
 
     Fails (never skips) when mosquitto is missing: CI installs Debian's ``mosquitto``.
     """
@@ -88,24 +88,26 @@ def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> 
     if binary is None:
         pytest.fail("mosquitto is not installed: apt-get install mosquitto (CI's .ci/run does)")
     port = free_tcp_port()
-    config = os.path.join(os.fspath(tmp_path), "mosquitto.conf")
+    config = os.path.join(directory, "mosquitto.conf")
     with open(config, "w", encoding="utf-8") as f:
         f.write(f"listener {port} {LOOPBACK}\nallow_anonymous true\npersistence false\n")
-    log_file = open(os.path.join(os.fspath(tmp_path), "mosquitto.log"), "w", encoding="utf-8")  # noqa: SIM115
-    broker = children.start([binary, "-c", config], stdout=log_file, stderr=subprocess.STDOUT)
+    log_path = os.path.join(directory, "mosquitto.log")
+    with open(log_path, "w", encoding="utf-8") as log_file:
+        broker = children.start([binary, "-c", config], stdout=log_file, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:
         if broker.poll() is not None:
-            pytest.fail(f"mosquitto exited with code {broker.returncode}; see {log_file.name}")
+            pytest.fail(f"mosquitto exited with code {broker.returncode}; see {log_path}")
         try:
             with socket.create_connection((LOOPBACK, port), timeout=0.2):
-                break
+                return LOOPBACK, port, broker
         except OSError:
             time.sleep(0.05)
-    else:
-        pytest.fail(f"mosquitto did not listen on {LOOPBACK}:{port}")
-    try:
-        yield LOOPBACK, port
-    finally:
-        children.stop_all()
-        log_file.close()
+    pytest.fail(f"mosquitto did not listen on {LOOPBACK}:{port}")
+
+
+@pytest.fixture
+def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> tuple[str, int]:
+    """A real mosquitto broker on a free port of 127.0.0.1, stopped after the test."""
+    host, port, _ = start_mosquitto(children, os.fspath(tmp_path))
+    return host, port

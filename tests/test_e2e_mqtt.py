@@ -13,7 +13,8 @@ import aiomqtt
 import pytest
 
 from ftf_offboard.ports import free_udp_port_block
-from e2e_flights import finish, run_summary, start_flight, start_simulator, write_config
+from tests.conftest import start_mosquitto
+from e2e_flights import finish, in_formation, run_summary, start_flight, start_simulator, wait_for_rows, write_config
 from ftf_offboard.bus import Topics, decode_state
 
 pytestmark = pytest.mark.timeout(300)
@@ -74,3 +75,26 @@ def test_operator_watches_the_fleet_and_commands_it_over_mqtt(children: Any, mos
         assert summary["vehicles"][name]["reason"] == "disarmed", (name, summary["vehicles"][name])
     assert summary["mqtt"]["rejected_commands"] == 1
     assert code == 0, stderr[-2000:]
+
+
+def test_a_broker_that_dies_mid_flight_costs_telemetry_never_the_flight(children: Any, tmp_path: Path) -> None:
+    host, port, broker = start_mosquitto(children, str(tmp_path))
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3)
+    config = write_config(tmp_path, base, duration_s=10.0, leader_altitude_m=2.0)
+    config.write_text(config.read_text() + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "dies"\n')
+    run_dir = tmp_path / "run"
+    flight = start_flight(children, config, run_dir)
+    wait_for_rows(run_dir, in_formation, flight)
+    broker.kill()
+    broker.wait()
+    code, stderr = finish(flight)
+
+    assert code == 0, stderr[-2000:]
+    summary = run_summary(run_dir)
+    assert summary["outcome"] == "end of the trajectory"
+    for name in ("uav1", "uav2", "uav3"):
+        assert summary["vehicles"][name]["reason"] == "disarmed", (name, summary["vehicles"][name])
+    assert summary["mqtt"]["published_snapshots"] > 0
+    assert summary["mqtt"]["publish_errors"] > 0
+    assert "Traceback" not in stderr

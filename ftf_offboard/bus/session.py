@@ -52,8 +52,9 @@ class MqttSession:
             self._reader.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._reader
-        with contextlib.suppress(aiomqtt.MqttError, OSError):
-            await self.client.__aexit__(exc_type, exc, tb)
+        # Leaving must never hang or fail on the broker: the session is over either way.
+        with contextlib.suppress(aiomqtt.MqttError, OSError, asyncio.TimeoutError):
+            await asyncio.wait_for(self.client.__aexit__(exc_type, exc, tb), CONNECT_TIMEOUT_S)
 
     async def _read(self) -> None:
         with contextlib.suppress(aiomqtt.MqttError):

@@ -30,6 +30,8 @@ log = logging.getLogger(__name__)
 
 DEFAULT_PUBLISH_RATE_HZ = 10.0
 """How often the fleet's states and the status are published, Hz (wall clock)."""
+FINAL_PUBLISH_TIMEOUT_S = 3.0
+"""How long the last status (phase ``done``) may take to go out when the flight ends, s."""
 
 
 @dataclass(frozen=True)
@@ -98,9 +100,13 @@ class SupervisorBus:
             commands.cancel()
 
     async def publish_once(self) -> None:
-        """Publish one snapshot: each vehicle's state, then the status."""
-        snap = self.snapshot()
+        """Publish one snapshot: each vehicle's state, then the status.
+
+        Never raises for a broker or payload problem: the bus must not be able to end a flight
+        or lose its logs. Failures are counted and the first one is logged in one line.
+        """
         try:
+            snap = self.snapshot()
             for i, name in enumerate(snap.names):
                 if not np.all(np.isfinite(snap.positions_enu[i])):
                     continue
@@ -119,10 +125,11 @@ class SupervisorBus:
             members = [n for n, flying in zip(snap.names, snap.in_formation) if flying]
             await self.bridge.publish_status(snap.time_s, snap.phase, snap.formation_error_m, members)
             self.published += 1
-        except aiomqtt.MqttError as error:
+        except (aiomqtt.MqttError, ValueError, TypeError) as error:
             self.publish_errors += 1
             if self.publish_errors == 1:
-                log.warning("mqtt broker %s: publishing failed (%s); the flight goes on", self.bridge.broker, error)
+                log.warning("mqtt broker %s: publishing failed (%s: %s); the flight goes on", self.bridge.broker,
+                            type(error).__name__, error)
 
     async def _forward_commands(self) -> None:
         while True:
@@ -177,4 +184,8 @@ async def fleet_on_bus(config: FlightConfig, snapshot: Callable[[], FleetSnapsho
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-            await bus.publish_once()
+            try:
+                await asyncio.wait_for(bus.publish_once(), FINAL_PUBLISH_TIMEOUT_S)
+            except asyncio.TimeoutError:
+                log.warning("mqtt broker %s: the final status was not published within %g s", bridge.broker,
+                            FINAL_PUBLISH_TIMEOUT_S)
