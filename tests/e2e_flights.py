@@ -28,8 +28,9 @@ WAIT_LIMIT_S = 200.0
 
 
 def write_config(directory: Path, target_base_port: int, *, duration_s: float, leader_altitude_m: float = 5.0,
-                 vehicle_ports: list[int] | None = None) -> Path:
-    """The Section 4 config with vehicle i on udpin 127.0.0.1:(vehicle_ports[i] or base+i)."""
+                 vehicle_ports: list[int] | None = None, mqtt: tuple[str, int, str] | None = None) -> Path:
+    """The Section 4 config with vehicle i on udpin 127.0.0.1:(vehicle_ports[i] or base+i), and
+    with ``mqtt = (host, port, fleet)`` an ``[mqtt]`` table for that broker and fleet."""
     text = SECTION4.read_text()
     ports = vehicle_ports or [target_base_port + i for i in range(3)]
     for i, port in enumerate(ports):
@@ -37,6 +38,9 @@ def write_config(directory: Path, target_base_port: int, *, duration_s: float, l
     text = text.replace("duration_s = 40.0", f"duration_s = {duration_s}")
     text = text.replace("center = [0.0, 0.0, 5.0]", f"center = [0.0, 0.0, {leader_altitude_m}]")
     assert "[origin]" in text, "the embedded config names the simulator's world origin"
+    if mqtt is not None:
+        host, port, fleet = mqtt
+        text += f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "{fleet}"\n'
     path = directory / "flight.toml"
     path.write_text(text)
     return path

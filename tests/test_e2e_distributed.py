@@ -34,8 +34,7 @@ def start_agents(children: Any, broker: tuple[str, int], tmp_path: Path, duratio
     host, port = broker
     base = free_udp_port_block(6)
     start_simulator(children, base, base + 3)
-    config = write_config(tmp_path, base, duration_s=duration_s, leader_altitude_m=2.0)
-    config.write_text(config.read_text() + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "e2e-agents"\n')
+    config = write_config(tmp_path, base, duration_s=duration_s, leader_altitude_m=2.0, mqtt=(host, port, "e2e-agents"))
     return {name: children.ftf_offboard("agent", str(config), "--vehicle", name, "--clock", "vehicle",
                                         "--out", str(tmp_path / name), "--quiet")
             for name in NAMES}

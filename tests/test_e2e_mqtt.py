@@ -25,8 +25,7 @@ def test_operator_watches_the_fleet_and_commands_it_over_mqtt(children: Any, mos
     host, port = mosquitto_broker
     base = free_udp_port_block(6)
     start_simulator(children, base, base + 3)
-    config = write_config(tmp_path, base, duration_s=120.0, leader_altitude_m=2.0)
-    config.write_text(config.read_text() + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "e2e"\n')
+    config = write_config(tmp_path, base, duration_s=120.0, leader_altitude_m=2.0, mqtt=(host, port, "e2e"))
     run_dir = tmp_path / "run"
     flight = start_flight(children, config, run_dir)
     topics = Topics("e2e")
@@ -81,8 +80,7 @@ def test_a_broker_that_dies_mid_flight_costs_telemetry_never_the_flight(children
     host, port, broker = start_mosquitto(children, str(tmp_path))
     base = free_udp_port_block(6)
     start_simulator(children, base, base + 3)
-    config = write_config(tmp_path, base, duration_s=10.0, leader_altitude_m=2.0)
-    config.write_text(config.read_text() + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "dies"\n')
+    config = write_config(tmp_path, base, duration_s=10.0, leader_altitude_m=2.0, mqtt=(host, port, "dies"))
     run_dir = tmp_path / "run"
     flight = start_flight(children, config, run_dir)
     wait_for_rows(run_dir, in_formation, flight)
