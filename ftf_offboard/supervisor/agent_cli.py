@@ -26,20 +26,16 @@ from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import Graph
 from ftf_offboard.preflight import check_connections_available
 from ftf_offboard.supervisor.agent_law import AgentLaw
-from ftf_offboard.supervisor.cli import new_run_dir, report
-from ftf_offboard.supervisor.flight import CLOCKS, Flight, FlightResult
+from ftf_offboard.supervisor.cli import add_run_arguments, new_run_dir, report
+from ftf_offboard.supervisor.flight import Flight, FlightResult
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare ``agent``'s arguments."""
     parser.add_argument("config", metavar="CONFIG.toml", help="the formation's config, with an [mqtt] table")
     parser.add_argument("--vehicle", metavar="NAME", required=True, help="the vehicle this agent flies")
-    parser.add_argument("--out", metavar="DIR", type=Path, default=None,
-                        help="run directory for the logs (default: a new one under mission.log_dir)")
-    parser.add_argument("--clock", choices=CLOCKS, default="wall",
-                        help="wall: real vehicles (default; the agents' computers need synchronised "
-                             "clocks); vehicle: the built-in simulator's time")
-    parser.add_argument("--quiet", action="store_true", help="no live status display")
+    add_run_arguments(parser, "wall: real vehicles (default; the agents' computers need synchronised "
+                              "clocks); vehicle: the built-in simulator's time")
 
 
 def vehicle_index(config: FlightConfig, name: str) -> int:

@@ -18,15 +18,19 @@ from ftf_offboard.config import FlightConfig, load_config
 from ftf_offboard.supervisor.flight import CLOCKS, Flight, FlightResult
 
 
+def add_run_arguments(parser: argparse.ArgumentParser, clock_help: str) -> None:
+    """The options every flying command shares: ``--out``, ``--clock`` and ``--quiet``."""
+    parser.add_argument("--out", metavar="DIR", type=Path, default=None,
+                        help="run directory for the logs (default: a new one under mission.log_dir)")
+    parser.add_argument("--clock", choices=CLOCKS, default="wall", help=clock_help)
+    parser.add_argument("--quiet", action="store_true", help="no live status display")
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare ``fly``'s arguments."""
     parser.add_argument("config", metavar="CONFIG.toml", help="flight config (see docs/config.md)")
-    parser.add_argument("--out", metavar="DIR", type=Path, default=None,
-                        help="run directory for the logs (default: a new one under mission.log_dir)")
-    parser.add_argument("--clock", choices=CLOCKS, default="wall",
-                        help="wall: real vehicles (default); vehicle: follow the vehicles' own time "
-                             "(the built-in simulator in lockstep or faster than real time)")
-    parser.add_argument("--quiet", action="store_true", help="no live status display")
+    add_run_arguments(parser, "wall: real vehicles (default); vehicle: follow the vehicles' own time "
+                              "(the built-in simulator in lockstep or faster than real time)")
 
 
 def new_run_dir(log_dir: Path, prefix: str = "") -> Path:
