@@ -253,7 +253,8 @@ def _inner_loop_lines(config: FlightConfig) -> Iterator[str]:
     model = inner.model
     yield (f"inner loop: {inner.preset} (dead time {model.delay_s:g} s, tilt lag {model.tilt_time_constant_s:g} s, "
            f"thrust lag {model.thrust_time_constant_s:g} s), prediction {'on' if inner.predict else 'off'}, "
-           f"disturbance observer {'on' if config.observer is not None else 'off'}")
+           f"disturbance observer {'on' if config.observer is not None else 'off'}, velocity "
+           + (f"corrected to the positions over {inner.velocity_window_s:g} s" if inner.velocity_window_s > 0 else "as reported"))
     graph = config.graph
     matrix = np.diag(graph.pins.copy())
     np.add.at(matrix, (graph.edges_i, graph.edges_i), graph.weights)

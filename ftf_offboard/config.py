@@ -192,11 +192,20 @@ class InnerLoopConfig:
         preset: the measured model the constants start from (``px4``; ``ideal`` = the paper's).
         model: dead time and lags from commanded to achieved acceleration.
         predict: evaluate (10) on the states predicted ``model.horizon_s`` ahead.
+        velocity_window_s: window over which the reported velocity is made to agree with the
+            reported positions, s (:class:`~ftf_offboard.supervisor.compensation.VelocityBias`);
+            0 uses the velocity as reported.
     """
 
     preset: str
     model: InnerLoopModel
     predict: bool
+    velocity_window_s: float
+
+
+VELOCITY_WINDOW_BY_PRESET_S = {"px4": 0.25, "ideal": 0.0}
+"""Default ``velocity_window_s`` per inner-loop preset, s: PX4's EKF2 velocity disagrees with its
+positions (docs/inner-loop.md); the paper's ideal loop has exact states."""
 
 
 @dataclass(frozen=True)
@@ -698,8 +707,9 @@ def _inner_loop(table: Table, vehicles: tuple[VehicleConfig, ...]) -> InnerLoopC
         drag_per_s=table.number("drag_per_s", preset.drag_per_s, Range(0.0, 2.0)),
     )
     predict = table.boolean("predict", preset_name != "ideal")
+    velocity_window_s = table.number("velocity_window_s", VELOCITY_WINDOW_BY_PRESET_S[preset_name], Range(0.0, 5.0))
     table.finish()
-    return InnerLoopConfig(preset=preset_name, model=model, predict=predict)
+    return InnerLoopConfig(preset=preset_name, model=model, predict=predict, velocity_window_s=velocity_window_s)
 
 
 def _translational_observer(table: Table, inner_loop: InnerLoopConfig) -> TranslationalObserverConfig | None:

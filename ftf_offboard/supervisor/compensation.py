@@ -22,7 +22,10 @@ own positions by up to ≈ 0.5 m/s for seconds at a time (measured on PX4 v1.16 
 hover "moving" west at 0.4 m/s drifted east at 0.2 m/s). A PD law trusting that velocity holds
 a position error of kd/kp times the bias, and the paper's law does the same; the formation is
 judged on positions, so velocities are corrected by their mean disagreement with the positions
-over the last second.
+over a short window (``[control.inner_loop] velocity_window_s``, 0.25 s for PX4): the slope of
+the positions over the window, plus what the reported velocity adds faster than the window (a
+complementary filter crossing over at about 1/window). On real PX4 SIH a 1 s window left the
+formation 0.15 m (mean of the worst vehicle over the last 30 s), 0.25 s left 0.077 m.
 
 The observer only runs while a vehicle is clear of the ground (its reaction force is no
 disturbance to cancel), and |d̂| is capped per axis, so no telemetry, however wrong, makes the
@@ -41,8 +44,6 @@ from ftf_offboard.laws.inner_loop import InnerLoopModel, lagged_acceleration_ste
 
 AIRBORNE_HEIGHT_M = 0.5
 """The observer runs for a vehicle only this far above where it started the takeoff, m."""
-VELOCITY_BIAS_WINDOW_S = 1.0
-"""Window over which velocity is compared with the position's change, s."""
 MAX_VELOCITY_BIAS_MPS = 1.0
 """Cap on each axis of the velocity correction, m/s."""
 
@@ -53,10 +54,11 @@ class VelocityBias:
     Over the last window of samples, b = Δp/Δt − (∫v dt)/Δt (the trapezoid rule on the sample
     times): zero when velocity and position agree, whatever the vehicle does; the velocity the
     law uses is v + b. A window shorter than half its nominal length (just after a start or a
-    gap) keeps the previous b.
+    gap) keeps the previous b. A window of 0 s corrects nothing (b = 0).
     """
 
-    def __init__(self, count: int, period_s: float, window_s: float = VELOCITY_BIAS_WINDOW_S) -> None:
+    def __init__(self, count: int, period_s: float, window_s: float) -> None:
+        self.enabled = window_s > 0.0
         self._length = max(2, int(round(window_s / period_s)))
         self._min_span_s = 0.5 * window_s
         self._times = np.full((self._length, count), np.nan)
@@ -69,6 +71,8 @@ class VelocityBias:
     def update(self, sample_times_s: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
         """Record this tick's latest samples (``(n,)`` sample times, ``(n, 3)`` ENU positions
         and velocities) and return the corrected velocities v + b."""
+        if not self.enabled:
+            return velocities
         previous = self._index % self._length
         self._index += 1
         current = self._index % self._length

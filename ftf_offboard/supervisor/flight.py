@@ -156,7 +156,8 @@ class Flight:
             len(vehicles), config.inner_loop.model, observer.gains if observer is not None else None,
             observer.max_disturbance_mps2 if observer is not None else 0.0, config.inner_loop.predict)
         self._compensating = False
-        self.velocity_bias = VelocityBias(len(vehicles), 1.0 / config.control_rate_hz)
+        self.velocity_bias = VelocityBias(len(vehicles), 1.0 / config.control_rate_hz,
+                                          config.inner_loop.velocity_window_s)
         self.monitor = ConvergenceMonitor(config.monitor, len(vehicles), self.limits.actuator.max_tilt_rad,
                                           1.0 / config.control_rate_hz, self._monitor_found)
         self._sequencer: Sequencer | None = None

@@ -4,10 +4,11 @@ driven directly (no sockets): each assertion fails if its mechanism is removed."
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from ftf_offboard.config import ConvergenceMonitorConfig
+from ftf_offboard.config import ConvergenceMonitorConfig, load_config
 from ftf_offboard.laws import ObserverGains
 from ftf_offboard.laws.inner_loop import PX4_INNER_LOOP, InnerLoopModel
 from ftf_offboard.supervisor.compensation import InnerLoopCompensator, VelocityBias
@@ -78,7 +79,7 @@ def test_without_prediction_the_state_is_unchanged() -> None:
 
 def test_velocity_bias_is_the_disagreement_with_the_positions() -> None:
     """A vehicle moving East at 1 m/s whose velocity reads 0.6 m/s: the correction is +0.4."""
-    estimator = VelocityBias(1, PERIOD_S)
+    estimator = VelocityBias(1, PERIOD_S, 1.0)
     corrected = np.zeros((1, 3))
     for k in range(100):
         t = k * PERIOD_S
@@ -87,7 +88,7 @@ def test_velocity_bias_is_the_disagreement_with_the_positions() -> None:
 
 
 def test_velocity_bias_is_zero_for_consistent_accelerating_telemetry() -> None:
-    estimator = VelocityBias(1, PERIOD_S)
+    estimator = VelocityBias(1, PERIOD_S, 1.0)
     for k in range(100):
         t = k * PERIOD_S
         corrected = estimator.update(np.array([t]), np.array([[0.5 * t * t, 0.0, 0.0]]), np.array([[t, 0.0, 0.0]]))
@@ -95,8 +96,29 @@ def test_velocity_bias_is_zero_for_consistent_accelerating_telemetry() -> None:
     np.testing.assert_allclose(corrected[0, 0], 99 * PERIOD_S, atol=1e-9)
 
 
+def test_a_zero_velocity_window_uses_the_velocity_as_reported() -> None:
+    estimator = VelocityBias(1, PERIOD_S, 0.0)
+    for k in range(100):
+        t = k * PERIOD_S
+        corrected = estimator.update(np.array([t]), np.array([[1.0 * t, 0.0, 2.0]]), np.array([[0.6, 0.0, 0.0]]))
+    np.testing.assert_array_equal(corrected, [[0.6, 0.0, 0.0]])
+
+
+def test_a_short_velocity_window_follows_a_changing_bias_faster() -> None:
+    """The reported velocity's bias steps from 0 to 0.4 m/s at 1 s: after 0.25 s more the 0.25 s
+    window has removed it, the 1 s window only about a quarter of it."""
+    short, long = VelocityBias(1, PERIOD_S, 0.25), VelocityBias(1, PERIOD_S, 1.0)
+    for k in range(int(1.25 / PERIOD_S) + 1):
+        t = k * PERIOD_S
+        reported = np.array([[1.0 - (0.4 if t >= 1.0 else 0.0), 0.0, 0.0]])
+        fast = short.update(np.array([t]), np.array([[t, 0.0, 0.0]]), reported)
+        slow = long.update(np.array([t]), np.array([[t, 0.0, 0.0]]), reported)
+    assert abs(fast[0, 0] - 1.0) < 0.05
+    assert 0.6 + 0.05 < slow[0, 0] < 0.8
+
+
 def test_velocity_bias_ignores_non_finite_samples() -> None:
-    estimator = VelocityBias(1, PERIOD_S)
+    estimator = VelocityBias(1, PERIOD_S, 1.0)
     for k in range(60):
         estimator.update(np.array([k * PERIOD_S]), np.array([[k * PERIOD_S, 0.0, 0.0]]), np.zeros((1, 3)))
     corrected = estimator.update(np.array([math.nan]), np.full((1, 3), math.nan), np.full((1, 3), math.nan))
@@ -171,3 +193,11 @@ def test_the_leader_ahead_is_sampled_per_axis_lead() -> None:
     np.testing.assert_allclose(position[0], climb.sample(2.5)[0][0])
     np.testing.assert_allclose(position[2], climb.sample(2.1)[0][2])
     np.testing.assert_allclose(velocity[2], climb.sample(2.1)[1][2])
+
+
+def test_the_velocity_window_defaults_by_inner_loop_preset() -> None:
+    """PX4's configs correct EKF2's velocity over 0.25 s; the paper's ideal loop trusts its own."""
+    repository = Path(__file__).resolve().parents[2]
+    assert load_config(repository / "sitl" / "px4_sitl_3.toml", probe_ports=False).inner_loop.velocity_window_s == 0.25
+    section4 = load_config(repository / "ftf_offboard" / "data" / "section4.toml", probe_ports=False)
+    assert section4.inner_loop.velocity_window_s == 0.0
