@@ -38,5 +38,6 @@ def test_demo_flies_section4_like_the_pure_simulation_and_lands(children, tmp_pa
     for name, vehicle in summary["vehicles"].items():
         assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)
         assert vehicle["armed"] is False
+        assert vehicle["parameters"] == {"MPC_THR_HOVER": 0.5}, (name, vehicle["parameters"])
     for figure in ("fig2_trajectories.png", "fig3_positions.png", "formation_error.png"):
         assert (run_dir / figure).stat().st_size > 0

@@ -32,6 +32,7 @@ from ftf_offboard.supervisor.autopilot import (
     CommandLong,
     FlightMode,
     VehicleMode,
+    hover_thrust_warning,
 )
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -40,8 +41,6 @@ MAV_MODE_FLAG_SAFETY_ARMED = 0x80
 
 GUID_OPTIONS_REAL_THRUST = 8
 """GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust is thrust, not a climb rate."""
-HOVER_THRUST_TOLERANCE = 0.05
-"""A config hover_thrust further than this from MOT_THST_HOVER is warned about."""
 CONNECT_TIMEOUT_S = 90.0
 """ArduPilot SITL's EKF uses GPS (first LOCAL_POSITION_NED) ≈ 41 s after a client connects;
 a real vehicle with a cold GPS can take longer still, seconds."""
@@ -118,11 +117,7 @@ class ArduPilotAutopilot:
 
     def parameter_check(self, name: str, value: float, hover_thrust: float) -> str | None:
         """Warn when the config's hover_thrust is far from the vehicle's MOT_THST_HOVER."""
-        if name == "MOT_THST_HOVER" and abs(value - hover_thrust) > HOVER_THRUST_TOLERANCE:
-            return (f"MOT_THST_HOVER is {value:.3f} but the config's hover_thrust is {hover_thrust:.3f} "
-                    f"(more than {HOVER_THRUST_TOLERANCE:g} apart): the takeoff starts off by the difference "
-                    "until the disturbance observer absorbs it; set hover_thrust to the vehicle's")
-        return None
+        return hover_thrust_warning(name, value, hover_thrust) if name == "MOT_THST_HOVER" else None
 
     def decode(self, base_mode: int, custom_mode: int) -> VehicleMode:
         """custom_mode is the Copter mode number; armed is MAV_MODE_FLAG_SAFETY_ARMED."""

@@ -39,6 +39,10 @@ MSG_GLOBAL_POSITION_INT = 33
 #: SET_ATTITUDE_TARGET.type_mask: the three body rates ignored, attitude and thrust used.
 ATTITUDE_TARGET_IGNORE_BODY_RATES = 1 | 2 | 4
 
+HOVER_THRUST_TOLERANCE = 0.05
+"""A config hover_thrust further than this from the autopilot's own hover thrust (PX4
+MPC_THR_HOVER, ArduPilot MOT_THST_HOVER) is warned about."""
+
 _UNSET = math.nan
 """Unused COMMAND_LONG parameters, as MAVSDK sends them to PX4 (mavlink-px4-surface.md §4.1)."""
 
@@ -131,6 +135,16 @@ _PX4_FLIGHT_MODES: dict[Px4Mode, FlightMode] = {
 }
 
 
+def hover_thrust_warning(parameter: str, value: float, hover_thrust: float) -> str | None:
+    """The warning for a config ``hover_thrust`` more than :data:`HOVER_THRUST_TOLERANCE` from the
+    autopilot's ``parameter`` (its own hover thrust, ``value``), or None."""
+    if not math.isfinite(value) or abs(value - hover_thrust) <= HOVER_THRUST_TOLERANCE:
+        return None
+    return (f"{parameter} is {value:.3f} but the config's hover_thrust is {hover_thrust:.3f} "
+            f"(more than {HOVER_THRUST_TOLERANCE:g} apart): the takeoff starts off by the difference "
+            "until the disturbance observer absorbs it; set hover_thrust to the vehicle's")
+
+
 class Px4Autopilot:
     """PX4 multicopter: OFFBOARD mode, normalized collective thrust, NAV_LAND."""
 
@@ -139,15 +153,16 @@ class Px4Autopilot:
     streamed_messages = (MSG_LOCAL_POSITION_NED, MSG_ATTITUDE)
     """GLOBAL_POSITION_INT comes by default (it places the local origin)."""
     data_stream_fallback = False
-    parameters: tuple[str, ...] = ()
+    parameters: tuple[str, ...] = ("MPC_THR_HOVER",)
+    """MPC_THR_HOVER: the hover thrust PX4's own position controller starts from."""
 
     def parameter_target(self, name: str, value: float) -> float | None:
         """PX4 needs no parameter changed."""
         return None
 
     def parameter_check(self, name: str, value: float, hover_thrust: float) -> str | None:
-        """Nothing read, nothing to say."""
-        return None
+        """Warn when the config's hover_thrust is far from the vehicle's MPC_THR_HOVER."""
+        return hover_thrust_warning("MPC_THR_HOVER", value, hover_thrust)
 
     def decode(self, base_mode: int, custom_mode: int) -> VehicleMode:
         """Decode PX4's custom_mode union (main << 16 | sub << 24) and SAFETY_ARMED."""

@@ -57,8 +57,9 @@ class ParameterSetup:
     def step(self, now_s: float, state: FleetState, links: Links) -> None:
         """Send what is due and take in what the vehicles answered."""
         for i, vehicle in enumerate(self._vehicles):
-            if vehicle.failure or not links.is_reachable(i):
+            if vehicle.failure:
                 continue
+            reachable = links.is_reachable(i)
             answers = state.events[i].parameters
             for parameter in vehicle.parameters:
                 if parameter.done:
@@ -68,7 +69,7 @@ class ParameterSetup:
                     self._take(i, parameter, answer, state, links, now_s)
                     if parameter.done or vehicle.failure:
                         continue
-                if now_s - parameter.last_sent_s >= RETRY_S:
+                if reachable and now_s - parameter.last_sent_s >= RETRY_S:
                     parameter.last_sent_s = now_s
                     links.request_parameter(i, parameter.name)
 

@@ -70,7 +70,7 @@ def test_hover_thrust_far_from_mot_thst_hover_is_warned() -> None:
     assert "\n" not in warning
 
 
-def test_px4_adapter_is_unchanged_by_the_seam() -> None:
+def test_px4_adapter_reads_only_its_hover_thrust() -> None:
     px4 = Px4Autopilot()
-    assert px4.parameters == () and not px4.data_stream_fallback and px4.connect_timeout_s == 30.0
+    assert px4.parameters == ("MPC_THR_HOVER",) and not px4.data_stream_fallback and px4.connect_timeout_s == 30.0
     assert ArduPilotAutopilot().connect_timeout_s > 41.0     # SITL's EKF uses GPS after ≈ 41 s

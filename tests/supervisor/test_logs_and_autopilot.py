@@ -44,3 +44,12 @@ def test_px4_adapter_decodes_heartbeats_and_encodes_offboard_arm_land() -> None:
     land = px4.land_command()
     assert land.command == 21 and all(math.isnan(p) for p in land.params)
     assert px4.attitude_target_thrust(0.61) == (7, 0.61)
+
+
+def test_px4_adapter_reads_mpc_thr_hover_and_warns_when_the_config_disagrees() -> None:
+    px4 = Px4Autopilot()
+    assert px4.parameters == ("MPC_THR_HOVER",)
+    assert px4.parameter_target("MPC_THR_HOVER", 0.5) is None
+    assert px4.parameter_check("MPC_THR_HOVER", 0.52, 0.5) is None
+    warning = px4.parameter_check("MPC_THR_HOVER", 0.62, 0.5)
+    assert warning is not None and "MPC_THR_HOVER is 0.620" in warning and "0.500" in warning

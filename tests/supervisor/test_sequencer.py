@@ -66,9 +66,15 @@ class Fleet:
         roll, pitch, yaw = self.euler_ned[vehicle]
         self.state.handle(vehicle, mavlink.MAVLink_attitude_message(t, roll, pitch, yaw, 0.0, 0.0, 0.0), 1)
 
+    def hover_thrust(self, vehicle: int, value: float = 0.5) -> None:
+        """PARAM_VALUE MPC_THR_HOVER, which the connect phase reads from every PX4."""
+        message = mavlink.MAVLink_param_value_message(b"MPC_THR_HOVER", value, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0)
+        self.state.handle(vehicle, message, 1)
+
     def all(self, at_s: float, mode: Px4Mode = Px4Mode.OFFBOARD) -> None:
         for i in range(3):
             self.heartbeat(i, mode)
+            self.hover_thrust(i)
             self.sample(i, at_s)
 
 
