@@ -95,3 +95,51 @@ def test_sigterm_lands_one_agent_and_its_neighbour_flies_on(children: Any, mosqu
         assert code == 0, (name, stderr[-2000:])
         assert run_summary(tmp_path / name)["outcome"] == "end of the trajectory"
         assert final_formation_error(csv_rows(tmp_path / name)) < 5e-2, name
+
+
+PX4_NAMES = ("px4_0", "px4_1", "px4_2")
+PX4_SLOTS_ENU = {"px4_0": (0.0, 2.0, 0.0), "px4_1": (-math.sqrt(3.0), -1.0, 0.0), "px4_2": (math.sqrt(3.0), -1.0, 0.0)}
+"""sitl/px4_sitl_3.toml's triangle (radius 2 m, first vertex North) about the leader, m."""
+
+
+def _px4_agents_config(tmp_path: Path, broker: tuple[str, int], vehicle_ports: int) -> Path:
+    """sitl/px4_sitl_3.toml (PX4's inner-loop preset: prediction, observer) on free ports, 30 s,
+    with an [mqtt] table for ``broker``."""
+    text = (Path(__file__).resolve().parent.parent / "sitl" / "px4_sitl_3.toml").read_text()
+    for i in range(3):
+        text = text.replace(f"udpin://0.0.0.0:{14540 + i}", f"udpin://127.0.0.1:{vehicle_ports + i}")
+    text = text.replace("duration_s = 60.0", "duration_s = 30.0")
+    host, port = broker
+    path = tmp_path / "px4_agents.toml"
+    path.write_text(text + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "e2e-px4-agents"\n')
+    return path
+
+
+def test_agents_with_px4_compensation_log_the_formation_they_fly(children: Any, mosquitto_broker: tuple[str, int],
+                                                                 tmp_path: Path) -> None:
+    """PX4's preset predicts each vehicle ahead: every agent's logged e_i is its own slot's
+    error (computed here from the three agents' positions and the leader), the formation
+    converges, and nobody is landed by the convergence monitor on a misjudged error."""
+    vehicle_ports = free_udp_port_block(3)
+    bind_ports = free_udp_port_block(3, avoid=range(vehicle_ports, vehicle_ports + 3))
+    sim = children.ftf_offboard("sim", "--count", "3", "--target-base-port", str(vehicle_ports), "--bind-base-port",
+                                str(bind_ports), "--initial-positions", "0,0,0;3,0,0;6,0,0", "--lockstep", "--speed", "4",
+                                "--inner-loop", "px4")
+    assert sim.stdout.readline().startswith("ready:")
+    config = _px4_agents_config(tmp_path, mosquitto_broker, vehicle_ports)
+    agents = {name: children.ftf_offboard("agent", str(config), "--vehicle", name, "--clock", "vehicle",
+                                          "--out", str(tmp_path / name), "--quiet") for name in PX4_NAMES}
+    for name, agent in agents.items():
+        code, stderr = finish(agent)
+        assert code == 0, (name, stderr[-2000:])
+        assert run_summary(tmp_path / name)["convergence_monitor"]["findings"] == [], name
+    for name in PX4_NAMES:
+        rows = [r for r in csv_rows(tmp_path / name) if r["phase"] == "formation" and r["role"] == "commanded"]
+        last_second = rows[-50:]
+        for row in last_second:
+            position = [float(row[f"{axis}_m"]) for axis in "xyz"]
+            logged = [float(row[f"e{axis}_m"]) for axis in "xyz"]
+            leader = [float(row[f"leader_{axis}_m"]) for axis in "xyz"]
+            assert math.dist(logged, [p - lead - slot for p, lead, slot in zip(position, leader, PX4_SLOTS_ENU[name])]) < 1e-4
+        worst = max(math.dist((0.0, 0.0, 0.0), [float(r[k]) for k in ("ex_m", "ey_m", "ez_m")]) for r in last_second)
+        assert worst < 0.2, (name, worst)

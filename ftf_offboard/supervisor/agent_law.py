@@ -25,6 +25,7 @@ from ftf_offboard.bus.agent_link import AgentLink
 from ftf_offboard.bus.payloads import VehicleStatePayload
 from ftf_offboard.supervisor.compensation import Compensation
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, setpoints_from_acceleration
+from ftf_offboard.supervisor.law_source import formation_tracking_errors
 from ftf_offboard.supervisor.sequencer import Phase, Role, Sequencer, TickPlan
 
 if TYPE_CHECKING:
@@ -132,24 +133,35 @@ class AgentLaw:
                   velocities: np.ndarray, yaw_enu: np.ndarray, limits: Limits,
                   compensation: Compensation) -> Setpoints:
         """In the formation μ_i of (10) from the heard neighbours (their states carried forward
-        to this tick plus the compensation's lead at their velocity, as the own state was
-        predicted), then −d̂ → limits → (23), with e_i = p_i − (p_d + Δ_i − Δ̄) of (11)
+        to this tick plus each axis's lead, as the own state was predicted, at the acceleration
+        the formation has in steady state, the leader's p̈_d: a neighbour's own commands are not
+        on the bus), then −d̂ → limits → (23), with e_i = p_i − (p_d + Δ_i − Δ̄) of (11)
         recorded; before it the takeoff's tracking law (:func:`compute_setpoints`)."""
         assert plan.formation is not None and plan.leader is not None
         if phase is not Phase.FORMATION or self._shared_offset_s is None:
             return compute_setpoints(positions, velocities, plan.formation, plan.leader, yaw_enu, limits,
                                      disturbance=compensation.disturbance)
         shared_s = now_s + self._shared_offset_s
+        leader_acceleration = np.asarray(plan.leader[2], dtype=float)
         neighbours = {}
         for name, heard in self.link.neighbours.fresh().items():
-            age = float(np.clip(shared_s - heard.time_s, 0.0, self.telemetry_timeout_s)) + compensation.lead_s
-            neighbours[name] = (heard.position_enu + heard.velocity_enu * age, heard.velocity_enu)
-        leader_position, leader_velocity, _ = plan.leader
+            ages = float(np.clip(shared_s - heard.time_s, 0.0, self.telemetry_timeout_s)) + compensation.leads_s
+            neighbours[name] = (heard.position_enu + heard.velocity_enu * ages + 0.5 * leader_acceleration * ages * ages,
+                                heard.velocity_enu + leader_acceleration * ages)
         mu = agent_acceleration(self.spec, positions[0], velocities[0], neighbours, plan.leader)
-        errors = positions - (leader_position + self._slot_offset)
-        error_rates = velocities - leader_velocity
+        errors, error_rates = self.tracking_errors(phase, plan, positions, velocities)
         return setpoints_from_acceleration(errors, error_rates, mu[None, :], yaw_enu, limits,
                                            disturbance=compensation.disturbance)
+
+    def tracking_errors(self, phase: Phase, plan: TickPlan, positions: np.ndarray,
+                        velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """In the formation e_i = p_i − (p_d + Δ_i − Δ̄) of the whole formation (this vehicle's
+        plan holds it alone, at a zero offset); before it the takeoff's (11)."""
+        assert plan.leader is not None
+        if phase is not Phase.FORMATION or self._shared_offset_s is None:
+            return formation_tracking_errors(plan, positions, velocities)
+        leader_position, leader_velocity, _ = plan.leader
+        return positions - (leader_position + self._slot_offset), velocities - leader_velocity
 
     def summary(self) -> dict[str, Any]:
         """run.json's ``agent`` entry: what this agent heard and published."""

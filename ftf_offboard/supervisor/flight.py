@@ -32,7 +32,7 @@ import numpy as np
 
 from ftf_offboard.config import FlightConfig
 from ftf_offboard.errors import UsageError
-from ftf_offboard.laws import ActuatorLimits, tracking_error
+from ftf_offboard.laws import ActuatorLimits
 from ftf_offboard.metrics import convergence_time
 from ftf_offboard.supervisor.autopilot import autopilot_named
 from ftf_offboard.supervisor.bus_link import SupervisorBus, apply_command, fleet_on_bus, fleet_snapshot
@@ -342,9 +342,7 @@ class Flight:
         self.compensator.command(now, vehicles, setpoints.mu_limited)
         if ahead is plan:
             return setpoints
-        leader_position = plan.leader[0] + plan.formation.leader_shift
-        errors, error_rates = tracking_error(positions[vehicles], velocities[vehicles], plan.formation.offsets,
-                                             leader_position, plan.leader[1])
+        errors, error_rates = self.law.tracking_errors(sequencer.phase, plan, positions[vehicles], velocities[vehicles])
         return dataclasses.replace(setpoints, errors=errors, error_rates=error_rates)
 
     def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer) -> np.ndarray:

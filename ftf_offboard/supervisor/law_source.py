@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from ftf_offboard.laws import tracking_error
 from ftf_offboard.supervisor.compensation import Compensation
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints
 from ftf_offboard.supervisor.sequencer import Phase, Sequencer, TickPlan, start_at_once
@@ -42,9 +43,23 @@ class LawSource(Protocol):
         with ``compensation.disturbance`` subtracted from μ."""
         ...
 
+    def tracking_errors(self, phase: Phase, plan: TickPlan, positions: np.ndarray,
+                        velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """e_i and ė_i of (11) for the plan's vehicles at the measured (not predicted) states,
+        against the plan's leader at this tick: what the logs, the monitor and the results judge."""
+        ...
+
     def summary(self) -> dict[str, Any]:
         """What run.json records of this law beyond the flight's own summary."""
         ...
+
+
+def formation_tracking_errors(plan: TickPlan, positions: np.ndarray,
+                              velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(11) on the plan's formation: its offsets, its leader shifted by ``leader_shift``."""
+    assert plan.formation is not None and plan.leader is not None
+    return tracking_error(positions, velocities, plan.formation.offsets,
+                          plan.leader[0] + plan.formation.leader_shift, plan.leader[1])
 
 
 class CentralizedLaw:
@@ -64,6 +79,11 @@ class CentralizedLaw:
         assert plan.formation is not None and plan.leader is not None
         return compute_setpoints(positions, velocities, plan.formation, plan.leader, yaw_enu, limits,
                                  disturbance=compensation.disturbance)
+
+    def tracking_errors(self, phase: Phase, plan: TickPlan, positions: np.ndarray,
+                        velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(11) on the plan's formation (:func:`formation_tracking_errors`)."""
+        return formation_tracking_errors(plan, positions, velocities)
 
     def summary(self) -> dict[str, Any]:
         """Nothing beyond the flight's summary."""
