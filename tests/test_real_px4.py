@@ -20,6 +20,7 @@ import math
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -185,3 +186,28 @@ def test_a_mode_change_by_another_client_is_respected(px4_fleet: Path, tmp_path:
     roles = {name: v["role"] for name, v in summary["vehicles"].items()}
     assert roles["px4_1"] == "pilot", roles
     assert roles["px4_0"] == "landed" and roles["px4_2"] == "landed", roles
+
+
+def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosquitto_broker: tuple[str, int],
+                                                          tmp_path: Path) -> None:
+    """sitl/px4_sitl_3.toml with an [mqtt] table (40 s of formation), one ``ftf-offboard agent``
+    per real PX4 on a real mosquitto: each agent knows the others only from the broker, all
+    land disarmed with exit 0, and each holds its slot as the one-process supervisor does."""
+    host, port = mosquitto_broker
+    config = tmp_path / "agents.toml"
+    config.write_text(CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 40.0")
+                      + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "real-px4-agents"\n')
+    names = ("px4_0", "px4_1", "px4_2")
+    agents = {name: subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "agent", str(config), "--vehicle", name,
+                                      "--out", str(tmp_path / name), "--quiet"], text=True, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, start_new_session=True) for name in names}
+    codes = {name: _finish(agent) for name, agent in agents.items()}
+    assert codes == dict.fromkeys(names, 0), {name: agent.stderr.read()[-1000:] for name, agent in agents.items()}
+    for name in names:
+        summary = json.loads((tmp_path / name / "run.json").read_text())
+        assert summary["vehicles"][name]["role"] == "landed" and summary["vehicles"][name]["armed"] is False
+        assert summary["convergence_monitor"]["findings"] == [], name
+        rows = [r for r in _rows(tmp_path / name) if r["phase"] == "formation" and r["role"] == "commanded"]
+        tau = np.array([float(r["time_s"]) for r in rows])
+        errors = np.array([math.dist((0.0, 0.0, 0.0), [float(r[k]) for k in ("ex_m", "ey_m", "ez_m")]) for r in rows])
+        assert errors[tau >= tau[-1] - 10.0].max() < STEADY_ERROR_BOUND_M, (name, errors[tau >= tau[-1] - 10.0].max())

@@ -40,6 +40,9 @@ class VehicleStatePayload:
         mode: flight mode label as the autopilot reports it (``OFFBOARD``, ``AUTO.LAND``…).
         armed: armed state.
         in_formation: whether the vehicle is currently flown by the consensus law.
+        acceleration_enu: (3,) m/s², what the sender's inner-loop model says its vehicle
+            accelerates at now (distributed agents send it so that their neighbours can
+            predict the vehicle as the agent predicts its own), or None.
     """
 
     name: str
@@ -50,6 +53,12 @@ class VehicleStatePayload:
     mode: str = ""
     armed: bool = False
     in_formation: bool = True
+    acceleration_enu: np.ndarray | None = None
+
+
+MAX_STATE_ACCELERATION_MPS2 = 2.0 * 9.80665
+"""Largest acceleration component a state may carry, m/s² (2 g: no quadrotor of the configs'
+limits does more), so that no payload makes a receiver predict a neighbour anywhere."""
 
 
 @dataclass(frozen=True)
@@ -152,6 +161,8 @@ def encode_state(state: VehicleStatePayload) -> bytes:
             "mode": state.mode,
             "armed": bool(state.armed),
             "in_formation": bool(state.in_formation),
+            **({} if state.acceleration_enu is None
+               else {"a": [round(float(x), 6) for x in state.acceleration_enu]}),
         },
         separators=(",", ":"),
     ).encode()
@@ -169,7 +180,19 @@ def decode_state(topic: str, payload: bytes | bytearray | str) -> VehicleStatePa
         mode=_field(topic, data, "mode", str, required=False, default=""),
         armed=_field(topic, data, "armed", bool, required=False, default=False),
         in_formation=_field(topic, data, "in_formation", bool, required=False, default=True),
+        acceleration_enu=_acceleration(topic, data),
     )
+
+
+def _acceleration(topic: str, data: dict[str, Any]) -> np.ndarray | None:
+    """The optional field ``a``: 3 finite numbers within ±:data:`MAX_STATE_ACCELERATION_MPS2`."""
+    if "a" not in data:
+        return None
+    value = _vector(topic, data, "a")
+    if np.abs(value).max() > MAX_STATE_ACCELERATION_MPS2:
+        raise PayloadError(f"mqtt {topic}: field 'a' must be within ±{MAX_STATE_ACCELERATION_MPS2:g} m/s² per axis, "
+                           f"got {value.tolist()!r}")
+    return value
 
 
 def decode_command(topic: str, payload: bytes | bytearray | str, vehicles: tuple[str, ...] | None = None) -> CommandPayload:

@@ -22,10 +22,11 @@ import numpy as np
 
 from ftf_offboard.bus.agent import AgentSpec, agent_acceleration
 from ftf_offboard.bus.agent_link import AgentLink
-from ftf_offboard.bus.payloads import VehicleStatePayload
+from ftf_offboard.bus.payloads import MAX_STATE_ACCELERATION_MPS2, VehicleStatePayload
 from ftf_offboard.supervisor.compensation import Compensation
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, setpoints_from_acceleration
-from ftf_offboard.supervisor.law_source import formation_tracking_errors
+from ftf_offboard.supervisor.clock import WallClock
+from ftf_offboard.supervisor.law_source import OwnMotion, formation_tracking_errors
 from ftf_offboard.supervisor.sequencer import Phase, Role, Sequencer, TickPlan
 
 if TYPE_CHECKING:
@@ -83,9 +84,13 @@ class AgentLaw:
         self._start_shared_s = max(ready.values())
         return self._start_shared_s - self._shared_offset_s
 
-    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer) -> None:
+    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer, motion: OwnMotion) -> None:
         """Publish this vehicle's state (and its ready time while waiting for the others);
-        in the formation, wait for the fresh neighbours' states of this time."""
+        in the formation on the vehicle clock, wait for the fresh neighbours' states of this
+        time (agents on a lockstep simulator step together). On the wall clock the neighbours
+        tick at their own phases: waiting for their state of this very time cost up to a period
+        per tick (agents on real PX4 ticked at 25 Hz, not 50, and cycled at the tilt limit), so
+        their latest states are carried forward by their age instead."""
         if not state.has_position()[0]:
             return
         self._shared_offset_s = state.clock.shared_offset_s()
@@ -95,25 +100,29 @@ class AgentLaw:
             self.link.neighbours.shared_now = lambda: clock.now() + offset
         commanded = sequencer.tracks[0].role is Role.COMMANDED
         try:
-            await self._publish_state(now_s, shared_s, state, sequencer.phase is Phase.FORMATION and commanded)
+            await self._publish_state(now_s, shared_s, state, motion, sequencer.phase is Phase.FORMATION and commanded)
             await self._announce_ready(now_s, sequencer)
         except aiomqtt.MqttError:
             self.publish_errors += 1
-        if sequencer.phase is Phase.FORMATION and commanded:
+        if sequencer.phase is Phase.FORMATION and commanded and not isinstance(state.clock, WallClock):
             if not await self.link.wait_for_neighbours_at(shared_s, NEIGHBOUR_WAIT_S, fresh_only=True):
                 self.neighbour_wait_timeouts += 1
 
-    async def _publish_state(self, now_s: float, shared_s: float, state: FleetState, in_formation: bool) -> None:
+    async def _publish_state(self, now_s: float, shared_s: float, state: FleetState, motion: OwnMotion,
+                             in_formation: bool) -> None:
+        """The vehicle's state as this agent's law sees it: positions carried to ``now_s``, the
+        velocity made consistent with them, and the modelled acceleration (field ``a``)."""
         mode = state.modes[0]
         await self.link.publish(VehicleStatePayload(
             name=self.spec.name,
             time_s=shared_s,
             position_enu=state.predicted_positions_enu(now_s, self.telemetry_timeout_s)[0],
-            velocity_enu=state.velocities_enu()[0],
+            velocity_enu=motion.velocities_enu[0],
             yaw_rad=float(state.euler_enu()[0, 2]),
             mode=mode.label if mode is not None else "",
             armed=bool(mode is not None and mode.armed),
             in_formation=in_formation,
+            acceleration_enu=np.clip(motion.accelerations_enu[0], -MAX_STATE_ACCELERATION_MPS2, MAX_STATE_ACCELERATION_MPS2),
         ))
         self.published_states += 1
 
@@ -134,8 +143,8 @@ class AgentLaw:
                   compensation: Compensation) -> Setpoints:
         """In the formation μ_i of (10) from the heard neighbours (their states carried forward
         to this tick plus each axis's lead, as the own state was predicted, at the acceleration
-        the formation has in steady state, the leader's p̈_d: a neighbour's own commands are not
-        on the bus), then −d̂ → limits → (23), with e_i = p_i − (p_d + Δ_i − Δ̄) of (11)
+        the neighbour's agent models for it, or the leader's p̈_d from a sender that does not
+        say), then −d̂ → limits → (23), with e_i = p_i − (p_d + Δ_i − Δ̄) of (11)
         recorded; before it the takeoff's tracking law (:func:`compute_setpoints`)."""
         assert plan.formation is not None and plan.leader is not None
         if phase is not Phase.FORMATION or self._shared_offset_s is None:
@@ -146,8 +155,9 @@ class AgentLaw:
         neighbours = {}
         for name, heard in self.link.neighbours.fresh().items():
             ages = float(np.clip(shared_s - heard.time_s, 0.0, self.telemetry_timeout_s)) + compensation.leads_s
-            neighbours[name] = (heard.position_enu + heard.velocity_enu * ages + 0.5 * leader_acceleration * ages * ages,
-                                heard.velocity_enu + leader_acceleration * ages)
+            acceleration = leader_acceleration if heard.acceleration_enu is None else heard.acceleration_enu
+            neighbours[name] = (heard.position_enu + heard.velocity_enu * ages + 0.5 * acceleration * ages * ages,
+                                heard.velocity_enu + acceleration * ages)
         mu = agent_acceleration(self.spec, positions[0], velocities[0], neighbours, plan.leader)
         errors, error_rates = self.tracking_errors(phase, plan, positions, velocities)
         return setpoints_from_acceleration(errors, error_rates, mu[None, :], yaw_enu, limits,

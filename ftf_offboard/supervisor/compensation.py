@@ -214,6 +214,11 @@ class InnerLoopCompensator:
             return np.zeros(len(vehicles), dtype=bool)
         return (np.abs(self._disturbance[vehicles]) >= self.max_disturbance_mps2 * (1.0 - 1e-9)).any(axis=1)
 
+    def achieved_acceleration(self) -> np.ndarray:
+        """``(n, 3)`` the acceleration every vehicle is modelled to have now: the lagged command,
+        less drag, plus d̂ (what :meth:`predict` carries the state ahead with), ENU m/s²."""
+        return self._accel - self._drag + self._disturbance
+
     def disturbance_estimate(self) -> np.ndarray:
         """``(n, 3)`` current d̂ of every vehicle, ENU m/s²."""
         return self._disturbance.copy()

@@ -38,6 +38,7 @@ from ftf_offboard.supervisor.autopilot import autopilot_named
 from ftf_offboard.supervisor.bus_link import SupervisorBus, apply_command, fleet_on_bus, fleet_snapshot
 from ftf_offboard.supervisor.clock import Clock, VehicleClock, WallClock
 from ftf_offboard.supervisor.compensation import InnerLoopCompensator, VelocityBias
+from ftf_offboard.supervisor.law_source import OwnMotion
 from ftf_offboard.supervisor.controller import Limits, Setpoints, idle_setpoints
 from ftf_offboard.supervisor.law_source import CentralizedLaw, LawSource
 from ftf_offboard.supervisor.link_quality import LinkQualityMonitor, policy_of
@@ -228,7 +229,8 @@ class Flight:
         target = now
         internal_error: Exception | None = None
         while not sequencer.finished:
-            await self.law.before_tick(now, state, sequencer)
+            await self.law.before_tick(now, state, sequencer, OwnMotion(
+                state.velocities_enu() + self.velocity_bias.bias, self.compensator.achieved_acceleration()))
             try:
                 self._tick(now, state, links, sequencer)
             except Exception as error:  # noqa: BLE001 - land first, then report it

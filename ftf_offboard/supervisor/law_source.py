@@ -10,6 +10,7 @@ with row i of (10) from the neighbours it hears over MQTT.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -23,6 +24,19 @@ if TYPE_CHECKING:
     from ftf_offboard.supervisor.state import FleetState
 
 
+@dataclass(frozen=True)
+class OwnMotion:
+    """What the flight's compensation knows of its vehicles' motion at a tick, rows = the fleet.
+
+    Attributes:
+        velocities_enu: ``(n, 3)`` velocities made consistent with the positions, m/s.
+        accelerations_enu: ``(n, 3)`` the modelled achieved accelerations, m/s².
+    """
+
+    velocities_enu: np.ndarray
+    accelerations_enu: np.ndarray
+
+
 class LawSource(Protocol):
     """What a flight asks of its law, once per tick and once at the end."""
 
@@ -31,8 +45,9 @@ class LawSource(Protocol):
         keep hovering (see :data:`~ftf_offboard.supervisor.sequencer.FormationGate`)."""
         ...
 
-    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer) -> None:
-        """Whatever the tick at ``now_s`` must wait for or tell others first."""
+    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer, motion: OwnMotion) -> None:
+        """Whatever the tick at ``now_s`` must wait for or tell others first (``motion``: the
+        compensation's view of the vehicles, as of the last tick)."""
         ...
 
     def setpoints(self, now_s: float, phase: Phase, plan: TickPlan, positions: np.ndarray,
@@ -69,7 +84,7 @@ class CentralizedLaw:
         """The supervisor commands every vehicle: the formation starts as they settle."""
         return start_at_once(settled_s)
 
-    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer) -> None:
+    async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer, motion: OwnMotion) -> None:
         """Nothing to wait for: every state is in this process's cache."""
 
     def setpoints(self, now_s: float, phase: Phase, plan: TickPlan, positions: np.ndarray,

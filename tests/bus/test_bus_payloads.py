@@ -108,3 +108,16 @@ def test_hostile_payloads_are_one_line_payload_errors(payload: object, message: 
 def test_huge_numbers_in_a_state_are_refused() -> None:
     with pytest.raises(PayloadError, match="field 't' must be a finite number"):
         decode_state("s", b'{"name": "a", "t": 1e999, "p": [0,0,0], "v": [0,0,0]}')
+
+
+def test_an_agents_state_carries_its_modelled_acceleration_within_two_g() -> None:
+    state = VehicleStatePayload("uav2", 3.5, np.array([1.0, 2.0, 3.0]), np.zeros(3),
+                                acceleration_enu=np.array([0.25, -1.5, 0.0]))
+    decoded = decode_state("t", encode_state(state))
+    assert decoded.acceleration_enu is not None
+    np.testing.assert_array_equal(decoded.acceleration_enu, [0.25, -1.5, 0.0])
+    assert decode_state("t", b'{"name":"u","t":1,"p":[0,0,0],"v":[0,0,0]}').acceleration_enu is None
+    with pytest.raises(PayloadError, match=r"field 'a' must be within ±19.6133 m/s²"):
+        decode_state("t", b'{"name":"u","t":1,"p":[0,0,0],"v":[0,0,0],"a":[0,25,0]}')
+    with pytest.raises(PayloadError, match="field 'a' must be a list of 3 finite numbers"):
+        decode_state("t", b'{"name":"u","t":1,"p":[0,0,0],"v":[0,0,0],"a":[0,0]}')
