@@ -36,7 +36,7 @@ from ftf_offboard.laws import (  # noqa: E402
 )
 from ftf_offboard.model import QuadrotorParams, QuadState, paper_disturbance, semi_implicit_euler_step  # noqa: E402
 from ftf_offboard.paper import PAPER_GRAPH, PAPER_INITIAL_POSITIONS_M, PAPER_OFFSETS_M  # noqa: E402
-from ftf_offboard.paper_closed_loop import simulate_closed_loop  # noqa: E402
+from ftf_offboard.paper.closed_loop import simulate_closed_loop  # noqa: E402
 from ftf_offboard.trajectories import paper_leader  # noqa: E402
 
 STEP_S = 5e-4

@@ -30,7 +30,7 @@ EPILOG = (
 #: subcommand -> (module implementing it, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("ftf_offboard.demo", "fly the paper's formation on built-in vehicles over MAVLink"),
-    "paper": ("ftf_offboard.paper_cli", "reproduce Section 4 of the paper: figures and results"),
+    "paper": ("ftf_offboard.paper.cli", "reproduce Section 4 of the paper: figures and results"),
     "sim": ("ftf_offboard.sim.cli", "host simulated PX4-like quadrotors on MAVLink/UDP"),
     "fly": ("ftf_offboard.supervisor.cli", "fly a formation from a TOML config"),
     "agent": ("ftf_offboard.supervisor.agent_cli", "fly one vehicle of a formation as a distributed agent over MQTT"),

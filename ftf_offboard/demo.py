@@ -9,7 +9,7 @@
 2. Flies the embedded config ``ftf_offboard/data/section4.toml`` (path graph, triangle (37),
    circular leader (38), the paper's gains, the simulator's disturbances) with the supervisor:
    connect, OFFBOARD, arm, take off, formation, land, disarmed.
-3. Runs :func:`~ftf_offboard.paper_closed_loop.simulate_closed_loop` from the state the
+3. Runs :func:`~ftf_offboard.paper.closed_loop.simulate_closed_loop` from the state the
    vehicles were in when the formation phase began (positions, velocities, ψ_d), with the same
    control period, gains, limits, yaw, physics step and formation duration, so both columns of
    the summary answer the same question.
@@ -182,7 +182,7 @@ def simulator_argv(count: int, target_base_port: int, bind_base_port: int, posit
 def pure_simulation(config: FlightConfig, summary: dict[str, Any], limits: Any,
                     yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The pure simulation from the flight's formation-start state: (times, (K, n) ‖e_i‖)."""
-    from ftf_offboard.paper_closed_loop import simulate_closed_loop
+    from ftf_offboard.paper.closed_loop import simulate_closed_loop
 
     start = summary.get("formation_start_state")
     results = summary.get("results") or {}

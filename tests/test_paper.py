@@ -19,8 +19,8 @@ from ftf_offboard.paper import (
     PaperSetup,
     paper_initial_error_sum,
 )
-from ftf_offboard.paper_closed_loop import ClosedLoopResult, select_vehicles, simulate_closed_loop
-from ftf_offboard.paper_sweep import convergence_sweep, initial_error_sum, scaled_initial_positions
+from ftf_offboard.paper.closed_loop import ClosedLoopResult, select_vehicles, simulate_closed_loop
+from ftf_offboard.paper.sweep import convergence_sweep, initial_error_sum, scaled_initial_positions
 from ftf_offboard.trajectories import paper_leader
 
 OBJECTIVE_M = 1e-2

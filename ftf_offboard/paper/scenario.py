@@ -1,6 +1,6 @@
 """Section 4 of the paper: the scenario, every parameter (and why, where the paper is silent), the
-runs, and the numbers they give. Figures are drawn by :mod:`ftf_offboard.paper_figures`, files
-written by :mod:`ftf_offboard.paper_report`.
+runs, and the numbers they give. Figures are drawn by :mod:`ftf_offboard.paper.figures`, files
+written by :mod:`ftf_offboard.paper.report`.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from ftf_offboard.laws import (
 )
 from ftf_offboard.metrics import convergence_time
 from ftf_offboard.model import PAPER_DISTURBANCE_RATE_BOUND_NMPS, QuadrotorParams, paper_disturbance
-from ftf_offboard.paper_closed_loop import ClosedLoopResult, select_vehicles, simulate_closed_loop
-from ftf_offboard.paper_sweep import SweepRow, convergence_sweep, initial_error_sum
+from ftf_offboard.paper.closed_loop import ClosedLoopResult, select_vehicles, simulate_closed_loop
+from ftf_offboard.paper.sweep import SweepRow, convergence_sweep, initial_error_sum
 from ftf_offboard.trajectories import CircleTrajectory, paper_leader
 
 PAPER_OFFSETS_M = np.array([

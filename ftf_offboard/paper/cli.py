@@ -16,7 +16,7 @@ import numpy as np
 
 from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import SCHEMES
-from ftf_offboard.paper import PaperSetup, run_paper
+from ftf_offboard.paper.scenario import PaperSetup, run_paper
 
 _DEFAULTS = PaperSetup()
 
@@ -90,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
     """Run Section 4, write every output file into ``--out``, print where they are."""
     setup = setup_from_args(args)
     out_dir = prepare_output(args.out)
-    from ftf_offboard.paper_figures import write_figures
-    from ftf_offboard.paper_report import results_dict, write_results
+    from ftf_offboard.paper.figures import write_figures
+    from ftf_offboard.paper.report import results_dict, write_results
 
     def progress(message: str) -> None:
         if not args.quiet:

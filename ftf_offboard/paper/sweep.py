@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from ftf_offboard.laws import SCHEMES, ConsensusGains, Graph, check_scheme, consensus_acceleration
 from ftf_offboard.metrics import convergence_time, formation_error_norms
-from ftf_offboard.paper_closed_loop import Leader
+from ftf_offboard.paper.closed_loop import Leader
 
 
 def initial_error_sum(initial_positions: ArrayLike, leader_position: ArrayLike) -> float:

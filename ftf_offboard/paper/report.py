@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ftf_offboard import __version__
-from ftf_offboard.paper import (
+from ftf_offboard.paper.scenario import (
     OBSERVER_THRESHOLD_RADPS2,
     OPEN_CHOICES,
     PAPER_GRAPH,

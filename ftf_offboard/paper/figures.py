@@ -13,13 +13,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from ftf_offboard.paper import (  # noqa: E402
+from ftf_offboard.paper.scenario import (  # noqa: E402
     CONVERGENCE_THRESHOLDS_M,
     OBSERVER_THRESHOLD_RADPS2,
     PAPER_OFFSETS_M,
     PaperRun,
 )
-from ftf_offboard.paper_closed_loop import ClosedLoopResult  # noqa: E402
+from ftf_offboard.paper.closed_loop import ClosedLoopResult  # noqa: E402
 
 VEHICLE_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 AXIS_NAMES = ("x", "y", "z")
