@@ -34,9 +34,11 @@ from ftf_offboard.laws import (
 )
 from ftf_offboard.metrics import formation_error_norms
 from ftf_offboard.model import QuadrotorParams, QuadState, paper_disturbance, semi_implicit_euler_step
+from ftf_offboard.paper.compiled_loop import run_compiled, vehicle_rows
+from ftf_offboard.paper.kernel import DIVERGENCE_CHECK_STEPS
 
-DIVERGENCE_CHECK_STEPS = 50
-"""The state is checked for non-finite values every this-many steps (the run then stops)."""
+ENGINES = ("compiled", "numpy")
+"""What :func:`simulate_closed_loop` runs on: the numba kernel, or the numpy reference."""
 
 Disturbance = Callable[[float], np.ndarray]
 """Disturbance torque d(t) of (3): ``t`` s → ``(3,)`` (every vehicle) or ``(n, 3)`` N·m."""
@@ -162,6 +164,21 @@ def _check_positive(name: str, value: float) -> float:
     return number
 
 
+def check_timing(duration_s: float, dt_s: float, control_period_s: float | None,
+                 record_every: int) -> tuple[int, float, float, int]:
+    """(steps, dt s, position-loop period s, record_every) of a run, checked as
+    :func:`simulate_closed_loop` documents them; ValueError naming a bad one."""
+    duration = _check_positive("duration_s", duration_s)
+    dt = _check_positive("dt_s", dt_s)
+    period = dt if control_period_s is None else _check_positive("control_period_s",
+                                                                 control_period_s)
+    if period < dt * (1 - 1e-9):
+        raise ValueError(f"control_period_s ({period}) must be >= dt_s ({dt})")
+    if int(record_every) < 1:
+        raise ValueError(f"record_every must be >= 1, got {record_every}")
+    return int(round(duration / dt)), dt, period, int(record_every)
+
+
 def simulate_closed_loop(
     initial_positions: ArrayLike,
     graph: Graph,
@@ -184,6 +201,7 @@ def simulate_closed_loop(
     initial_velocities: ArrayLike | None = None,
     record_every: int = 1,
     progress: Callable[[float], None] | None = None,
+    engine: str = "compiled",
 ) -> ClosedLoopResult:
     """Fly n quadrotors (model (2), (3)) under the paper's cascade and record the run.
 
@@ -199,8 +217,13 @@ def simulate_closed_loop(
     ``disturbance`` d(t) in N·m (``None``: none).
     ``yaw`` ψ_d rad, scalar or ``(n,)``, held constant. ``record_every`` keeps every k-th step
     (the first and last step are always kept). ``progress`` is called with the completed
-    fraction about every 10 %. Raises ValueError on bad arguments.
+    fraction about every 10 %. ``engine``: ``"compiled"`` runs the numba kernel of
+    :mod:`ftf_offboard.paper.kernel` (same numbers within floating-point rounding, about 100×
+    faster at n = 3), ``"numpy"`` the reference loop below, one call of each law per step.
+    Raises ValueError on bad arguments.
     """
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; valid: {', '.join(ENGINES)}")
     positions = np.array(initial_positions, dtype=float).reshape(-1, 3)
     n = positions.shape[0]
     offsets_array = np.array(offsets, dtype=float).reshape(-1, 3)
@@ -208,15 +231,7 @@ def simulate_closed_loop(
         raise ValueError(f"initial_positions has {n} vehicles, graph {graph.n}, offsets "
                          f"{offsets_array.shape[0]}")
     check_scheme(scheme)
-    duration = _check_positive("duration_s", duration_s)
-    dt = _check_positive("dt_s", dt_s)
-    period = dt if control_period_s is None else _check_positive("control_period_s",
-                                                                 control_period_s)
-    if period < dt * (1 - 1e-9):
-        raise ValueError(f"control_period_s ({period}) must be >= dt_s ({dt})")
-    if int(record_every) < 1:
-        raise ValueError(f"record_every must be >= 1, got {record_every}")
-    steps = int(round(duration / dt))
+    steps, dt, period, every = check_timing(duration_s, dt_s, control_period_s, record_every)
     velocities = (np.zeros_like(positions) if initial_velocities is None
                   else np.array(initial_velocities, dtype=float).reshape(n, 3))
     state = QuadState(positions, velocities, np.zeros((n, 3)), np.zeros((n, 3)))
@@ -228,7 +243,11 @@ def simulate_closed_loop(
     any_observed = bool(observed.any())
     rate_estimate = state.rates.copy()
     disturbance_estimate = np.zeros((n, 3))
-    every = int(record_every)
+    if engine == "compiled":
+        return _simulate_compiled(state, graph, offsets_array, trajectory, gains, scheme, limits,
+                                  params, steps, dt, period, observed[:, 0], disturbance,
+                                  attitude_gains, observer_gains, yaw_desired,
+                                  differentiator_tc_s, every, progress)
     recorder = _Recorder(steps // every + 2, n)
     command = _position_command(state, trajectory.sample(0.0), graph, offsets_array, gains,
                                 scheme, limits, params, yaw_desired)
@@ -274,3 +293,23 @@ def simulate_closed_loop(
         if progress is not None and k + 1 in progress_marks:
             progress((k + 1) / steps)
     return recorder.result(offsets_array, diverged_at_s)
+
+
+def _simulate_compiled(state: QuadState, graph: Graph, offsets: np.ndarray, trajectory: Leader,
+                       gains: ConsensusGains, scheme: str, limits: ActuatorLimits | None,
+                       params: QuadrotorParams, steps: int, dt: float, period: float,
+                       observed: np.ndarray, disturbance: Disturbance | None,
+                       attitude_gains: AttitudeGains, observer_gains: ObserverGains,
+                       yaw: np.ndarray, differentiator_tc_s: float, every: int,
+                       progress: Callable[[float], None] | None) -> ClosedLoopResult:
+    """:func:`simulate_closed_loop` on the compiled kernel (arguments already checked)."""
+    n = state.n
+    rows = vehicle_rows(n, gains, scheme, attitude_gains, observer_gains, observed, params, yaw)
+    offset_mean = np.broadcast_to(np.add.reduce(offsets, axis=0) / len(offsets), (n, 3)).copy()
+    series, times, leader_positions, diverged_at_s = run_compiled(
+        state.positions, state.velocities, graph, offsets, offset_mean, trajectory, rows,
+        limits, params.g, steps, dt, period, disturbance, differentiator_tc_s, every, progress)
+    return ClosedLoopResult(
+        times=times, leader_positions=leader_positions, diverged_at_s=diverged_at_s,
+        error_norms=formation_error_norms(series["positions"], offsets, leader_positions),
+        **series)
