@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import LogLocator, NullLocator  # noqa: E402
 
 from ftf_offboard.paper.scenario import (  # noqa: E402
     CONVERGENCE_THRESHOLDS_M,
@@ -30,6 +31,16 @@ SCHEME_STYLES = {"fixed_time": ("fixed-time (10)", "o-"), "finite_time": ("finit
 
 MAX_PLOTTED_SAMPLES = 2500
 """Time series are thinned to about this many samples per line before drawing (speed only)."""
+
+STACKED_MARGINS = {"left": 0.09, "right": 0.98, "bottom": 0.07, "top": 0.93, "hspace": 0.12}
+SINGLE_MARGINS = {"left": 0.1, "right": 0.97, "bottom": 0.11, "top": 0.93}
+GRID_MARGINS = {"left": 0.08, "right": 0.98, "bottom": 0.07, "top": 0.93, "hspace": 0.15,
+                "wspace": 0.22}
+"""Fixed subplot margins (fractions of the figure): ``tight_layout`` would draw every figure
+twice to measure its labels, which cost more than the whole simulation."""
+
+LOG_MAJOR_TICKS = 6
+"""At most this many labelled decades on a log axis spanning many (no minor ticks there)."""
 
 
 def _thinned(result: ClosedLoopResult) -> ClosedLoopResult:
@@ -94,7 +105,7 @@ def _time_grid(result: ClosedLoopResult, series: np.ndarray, desired: np.ndarray
     panels[0].legend(ncol=2 if desired is not None else 3, fontsize=8, loc="upper right")
     panels[-1].set_xlabel("time t (s)")
     figure.suptitle(title)
-    figure.tight_layout()
+    figure.subplots_adjust(**STACKED_MARGINS)
     return _save(figure, path)
 
 
@@ -143,7 +154,7 @@ def figure_convergence(run: PaperRun, path: Path) -> Path:
     axes.set_title("Fig. 7 — convergence time against X(0) (position loop, double integrators)")
     axes.grid(alpha=0.3, which="both")
     axes.legend(loc="lower right")
-    figure.tight_layout()
+    figure.subplots_adjust(**SINGLE_MARGINS)
     return _save(figure, path)
 
 
@@ -163,7 +174,7 @@ def figure_formation_error(run: PaperRun, path: Path) -> Path:
                    "(the floor under 1e-3 m shrinks with dt)")
     axes.grid(alpha=0.3, which="both")
     axes.legend()
-    figure.tight_layout()
+    figure.subplots_adjust(**SINGLE_MARGINS)
     return _save(figure, path)
 
 
@@ -180,6 +191,8 @@ def figure_observer(run: PaperRun, path: Path) -> Path:
         panels[axis, 1].semilogy(result.times, np.abs(truth - estimate) + 1e-12, "tab:red",
                                  linewidth=0.6)
         panels[axis, 1].axhline(OBSERVER_THRESHOLD_RADPS2, color="grey", linestyle=":")
+        panels[axis, 1].yaxis.set_major_locator(LogLocator(numticks=LOG_MAJOR_TICKS))
+        panels[axis, 1].yaxis.set_minor_locator(NullLocator())
         panels[axis, 1].set_ylabel("|d/J − d̂'| (rad/s²)")
         for panel in panels[axis]:
             panel.grid(alpha=0.3)
@@ -187,7 +200,7 @@ def figure_observer(run: PaperRun, path: Path) -> Path:
     for panel in panels[-1]:
         panel.set_xlabel("time t (s)")
     figure.suptitle("Fig. 9 — disturbance observer (24), follower 1 (dotted: 1e-2 rad/s²)")
-    figure.tight_layout()
+    figure.subplots_adjust(**GRID_MARGINS)
     return _save(figure, path)
 
 
