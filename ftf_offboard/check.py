@@ -3,8 +3,9 @@
 Nothing connects. The report lists the vehicles, the graph (connected? who hears the leader?),
 the offsets Δ_i, the gains, the limits and the settling times: the paper's bound (25) for the
 vehicles' observer where one exists, and, for the consensus law (10), whose fixed settling
-time T* the paper proves but gives no formula for, a *measured* convergence time of (10) on a
-double-integrator model sampled at the control rate.
+time T* the paper proves but gives no formula for, the time the graph's slowest mode
+λ_min(L + B) implies (with a plain warning when it is small: long rings, few pins) and a
+*measured* convergence time of (10) on a double-integrator model sampled at the control rate.
 """
 
 from __future__ import annotations
@@ -16,11 +17,18 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ftf_offboard.margins import linearized_gains, loop_margins
+from ftf_offboard.margins import (
+    graph_eigenvalues,
+    linearized_gains,
+    loop_margins,
+    mode_time_constant,
+)
 from ftf_offboard.config import FlightConfig, VehicleConfig, load_config
 from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import (
     ActuatorLimits,
+    ConsensusGains,
+    Graph,
     ObserverGains,
     consensus_acceleration,
     limit_acceleration,
@@ -36,6 +44,10 @@ DEFAULT_HORIZON_S = 60.0
 """Length of the measurement run, seconds."""
 MAX_HORIZON_S = 3600.0
 """Longest measurement run ``--horizon`` accepts, seconds."""
+SLOW_MODE_EIGENVALUE = 0.1
+"""λ_min(L + B) below which ``check`` warns that the graph's slow mode sets the formation time:
+a tenth of one pin per vehicle (a 3-vehicle path pinned at one end has 0.198; a ring with one pin
+0.052 at 10 vehicles, 0.0034 at 50: λ_min falls as 1/n²)."""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -221,6 +233,10 @@ def _settling_lines(config: FlightConfig, threshold_m: float, horizon_s: float) 
     leader_start = config.leader.sample(0.0)[0]
     spread = float(np.abs(start - leader_start).sum())
     yield "settling times:"
+    yield from formation_time_lines(config.graph, config.gains, config.scheme,
+                                    float(formation_error_norms(start, config.offsets,
+                                                                leader_start).max()),
+                                    threshold_m)
     yield (
         "  consensus (10), Theorem 1: settles by a fixed time T* independent of the initial state; "
         "the paper gives no closed-form T* for (10), so none is printed."
@@ -247,6 +263,27 @@ def _settling_lines(config: FlightConfig, threshold_m: float, horizon_s: float) 
     )
 
 
+def formation_time_lines(graph: Graph, gains: ConsensusGains, scheme: str,
+                         initial_error_m: float, threshold_m: float) -> Iterator[str]:
+    """How long the graph makes a formation take: λ_min(L + B), the time constant of that mode
+    under (10) linearized at unit error, the time from ``initial_error_m`` (max ‖e_i(0)‖) to
+    ``threshold_m`` it implies, and a plain warning when λ_min < :data:`SLOW_MODE_EIGENVALUE`."""
+    eigenvalues = graph_eigenvalues(graph)
+    kp, kd = linearized_gains(gains, scheme)
+    slowest = float(eigenvalues[0])
+    tau = mode_time_constant(slowest, kp, kd)
+    ratio = max(initial_error_m / threshold_m, 1.0)
+    yield (f"  formation time, set by the graph: λ_min(L + B) = {slowest:.4g} (λ_max {eigenvalues[-1]:.4g}); "
+           f"its mode decays with time constant ≈ {tau:.3g} s under (10) linearized at unit error, so "
+           f"max ‖e_i‖ from {initial_error_m:.3g} m to {threshold_m:g} m takes ≈ {tau * math.log(ratio):.3g} s "
+           "(τ·ln(e0/threshold), an estimate, not a bound)")
+    if slowest < SLOW_MODE_EIGENVALUE:
+        yield (f"  SLOW: the slow mode of L + B sets the time. λ_min = {slowest:.4g} is below "
+               f"{SLOW_MODE_EIGENVALUE:g} because of a long chain or ring between the pinned followers "
+               f"({int(np.count_nonzero(graph.pins > 0))} of {graph.n} pinned); pin more followers or add "
+               "edges across the graph to raise λ_min — higher gains only speed up the fast modes.")
+
+
 def _inner_loop_lines(config: FlightConfig) -> Iterator[str]:
     """The inner loop the law is tuned for, λ(L + B), and each mode's margins against it."""
     inner = config.inner_loop
@@ -254,13 +291,7 @@ def _inner_loop_lines(config: FlightConfig) -> Iterator[str]:
     yield (f"inner loop: {inner.preset} (dead time {model.delay_s:g} s, tilt lag {model.tilt_time_constant_s:g} s, "
            f"thrust lag {model.thrust_time_constant_s:g} s), prediction {'on' if inner.predict else 'off'}, "
            f"disturbance observer {'on' if config.observer is not None else 'off'}")
-    graph = config.graph
-    matrix = np.diag(graph.pins.copy())
-    np.add.at(matrix, (graph.edges_i, graph.edges_i), graph.weights)
-    np.add.at(matrix, (graph.edges_j, graph.edges_j), graph.weights)
-    np.add.at(matrix, (graph.edges_i, graph.edges_j), -graph.weights)
-    np.add.at(matrix, (graph.edges_j, graph.edges_i), -graph.weights)
-    eigenvalues = np.sort(np.linalg.eigvalsh(matrix))
+    eigenvalues = graph_eigenvalues(config.graph)
     yield (f"  λ(L + B): {', '.join(f'{v:.4g}' for v in eigenvalues)} (λ_min {eigenvalues[0]:.4g}: the slowest mode "
            f"sets the formation's convergence; λ_max {eigenvalues[-1]:.4g}: the fastest sets the margins)")
     kp, kd = linearized_gains(config.gains, config.scheme)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ftf_offboard.laws.consensus import ConsensusGains
+from ftf_offboard.laws.graph import Graph
 from ftf_offboard.laws.inner_loop import InnerLoopModel
 
 _FREQUENCIES_RAD_S = np.logspace(-3, 3, 6000)
@@ -72,3 +73,28 @@ def loop_margins(eigenvalue: float, kp: float, kd: float, model: InnerLoopModel,
         phase_crossover = float(_FREQUENCIES_RAD_S[k])
         gain_margin = float(1.0 / magnitude[k])
     return LoopMargins(eigenvalue, phase_margin, crossover, gain_margin, phase_crossover)
+
+
+def graph_eigenvalues(graph: Graph) -> np.ndarray:
+    """The eigenvalues of L + B (Laplacian of the a_ij plus diag(b_i)), ascending, ``(n,)``.
+
+    Each is one mode of the formation error under (10); all are > 0 under Assumption 3."""
+    matrix = np.diag(graph.pins.copy())
+    np.add.at(matrix, (graph.edges_i, graph.edges_i), graph.weights)
+    np.add.at(matrix, (graph.edges_j, graph.edges_j), graph.weights)
+    np.add.at(matrix, (graph.edges_i, graph.edges_j), -graph.weights)
+    np.add.at(matrix, (graph.edges_j, graph.edges_i), -graph.weights)
+    return np.sort(np.linalg.eigvalsh(matrix))
+
+
+def mode_time_constant(eigenvalue: float, kp: float, kd: float) -> float:
+    """Time constant (s) of one graph mode λ under (10) linearized with slopes ``kp``, ``kd``
+    (:func:`linearized_gains`): the slower root of s² + λ kd s + λ kp = 0.
+
+    Underdamped (λ kd² < 4 kp) the roots decay as e^(−λ kd t/2): τ = 2/(λ kd), so a mode
+    10× weaker is 10× slower; overdamped the slower root tends to −kp/kd."""
+    damping, stiffness = eigenvalue * kd, eigenvalue * kp
+    discriminant = damping * damping - 4.0 * stiffness
+    slow_rate = (damping / 2.0 if discriminant < 0.0
+                 else (damping - math.sqrt(discriminant)) / 2.0)
+    return 1.0 / slow_rate

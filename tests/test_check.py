@@ -115,3 +115,37 @@ def test_report_names_the_origin_and_the_bus() -> None:
     report = "\n".join(report_lines(config, horizon_s=5.0))
     assert "origin: lat 47.397742°, lon 8.545594°, 488 m AMSL" in report
     assert "mqtt: mqtt://127.0.0.1:1883, topics under ftf/sitl/" in report
+
+
+def _ring_config(tmp_path: Path, count: int) -> Path:
+    """A config of ``count`` vehicles on a ring graph with one pinned follower, 10 m polygon."""
+    vehicles = "".join(f'[[vehicles]]\nname = "uav{k + 1}"\nurl = "udpin://127.0.0.1:{20000 + k}"\n'
+                       f"system_id = {k + 1}\n" for k in range(count))
+    text = SECTION4.read_text()
+    start, end = text.index("[[vehicles]]"), text.index("[formation]")
+    text = text[:start] + vehicles + text[end:]
+    text = text.replace("radius_m = 1.0", "radius_m = 10.0").replace(
+        'edges = [["uav1", "uav2"], ["uav2", "uav3"]]', 'topology = "ring"')
+    path = tmp_path / f"ring{count}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_check_says_the_slow_mode_of_a_long_ring_sets_the_formation_time(tmp_path: Path) -> None:
+    def formation_time(count: int) -> tuple[float, float, str]:
+        config = load_config(_ring_config(tmp_path, count), probe_ports=False)
+        report = "\n".join(report_lines(config, horizon_s=5.0))
+        line = next(line for line in report.splitlines() if "formation time, set by the graph" in line)
+        eigenvalue = float(line.split("λ_min(L + B) = ")[1].split()[0])
+        estimate = float(line.split("takes ≈ ")[1].split()[0])
+        return eigenvalue, estimate, report
+
+    triangle_eigenvalue, triangle_time, triangle = formation_time(3)
+    ring_eigenvalue, ring_time, ring = formation_time(50)
+    # a ring of 3 is the complete graph: L + B has 3 (on (0, 1, −1)) and 2 ± √3
+    assert triangle_eigenvalue == pytest.approx(2.0 - 3.0 ** 0.5, rel=1e-3)
+    assert "SLOW" not in triangle
+    assert ring_eigenvalue < 0.01 < triangle_eigenvalue
+    assert ring_time > 30 * triangle_time
+    assert "SLOW: the slow mode of L + B sets the time" in ring
+    assert "1 of 50 pinned" in ring
