@@ -8,6 +8,7 @@ record, divergence check, observer (24), model (2), (3)), built from
 disturbance from tables sampled beforehand (:mod:`ftf_offboard.paper.tables`), keep their state
 in arrays the caller owns (so a run can be advanced in chunks, e.g. for progress) and allocate
 nothing per step. Per-vehicle parameters are rows, so one call can fly many scenarios at once.
+The two kernels release the GIL, so independent runs can share cores from Python threads.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def _all_finite(positions: np.ndarray, rates: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def closed_loop_steps(k_start: int, k_stop: int, steps: int, dt: float, period: float,
                       clock: np.ndarray, leader_table: np.ndarray,
                       disturbance_table: np.ndarray, graph_offsets: tuple, consensus: tuple,
@@ -147,7 +148,7 @@ def closed_loop_steps(k_start: int, k_stop: int, steps: int, dt: float, period: 
     return k_stop
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def double_integrator_steps(positions: np.ndarray, velocities: np.ndarray, dt: float,
                             leader_table: np.ndarray, graph_offsets: tuple, consensus: tuple,
                             settled_m: float, norms: np.ndarray, scratch: tuple) -> int:

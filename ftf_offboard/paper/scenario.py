@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,10 +134,27 @@ def run_paper(setup: PaperSetup = PaperSetup(),
 
     The two closed loops fly in one vectorized run (two disjoint copies of the formation; the
     second copy's observer is off), which gives the same numbers as two runs at half the cost.
-    ``progress`` receives one-line messages.
+    The closed loops and the sweeps are independent: they run in two threads (the compiled
+    kernels release the GIL), so on two cores the sweep costs no wall time.
+    ``progress`` receives one-line messages (from both threads, interleaved).
     """
     say = progress or (lambda message: None)
     started = time.perf_counter()
+    n = PAPER_GRAPH.n
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        closed_loops = pool.submit(_closed_loops, setup, say)
+        sweeps = pool.submit(_sweeps, setup, say)
+        both, literal, double_step = closed_loops.result()
+        sweep, extension = sweeps.result()
+    return PaperRun(setup, select_vehicles(both, np.arange(n)),
+                    select_vehicles(both, np.arange(n, 2 * n)), literal, sweep,
+                    time.perf_counter() - started, extension, double_step)
+
+
+def _closed_loops(setup: PaperSetup, say: Callable[[str], None]
+                  ) -> tuple[ClosedLoopResult, ClosedLoopResult, ClosedLoopResult | None]:
+    """The closed loop with and without observer (one run of two copies), the literal loop
+    without limits, and with ``setup.step_study`` the closed loop at twice the step."""
     n = PAPER_GRAPH.n
     say(f"closed loop: {setup.duration_s:g} s at dt = {setup.dt_s:g} s, with and without "
         f"observer")
@@ -165,6 +183,11 @@ def run_paper(setup: PaperSetup = PaperSetup(),
             dt_s=2 * setup.dt_s, disturbance=paper_disturbance, attitude_gains=setup.attitude,
             observer_gains=setup.observer, yaw=setup.yaw_rad, scheme=setup.scheme,
             differentiator_tc_s=setup.differentiator_tc_s)
+    return both, literal, double_step
+
+
+def _sweeps(setup: PaperSetup, say: Callable[[str], None]) -> tuple[list[SweepRow], list[SweepRow]]:
+    """Figure 7's sweep and its fixed-time-only extension to larger X(0)."""
     say(f"Figure 7 sweep: {len(setup.sweep_initial_sums_m)} values of X(0), schemes "
         f"{', '.join(setup.sweep_schemes)}")
     sweep = convergence_sweep(
@@ -178,9 +201,7 @@ def run_paper(setup: PaperSetup = PaperSetup(),
         setup.sweep_duration_s, setup.sweep_dt_s,
         progress=lambda scheme: say(f"  sweep extension to X(0) = "
                                     f"{max(setup.extension_initial_sums_m, default=0):g} m: {scheme}"))
-    return PaperRun(setup, select_vehicles(both, np.arange(n)),
-                    select_vehicles(both, np.arange(n, 2 * n)), literal, sweep,
-                    time.perf_counter() - started, extension, double_step)
+    return sweep, extension
 
 
 def observer_rate_bounds(params: QuadrotorParams) -> np.ndarray:
