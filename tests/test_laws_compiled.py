@@ -15,6 +15,7 @@ from ftf_offboard.laws import (
     Graph,
     ObserverGains,
     attitude_torque,
+    compiled,
     consensus_acceleration,
     differentiator_step,
     limit_acceleration,
@@ -22,7 +23,6 @@ from ftf_offboard.laws import (
     sig,
     thrust_attitude,
 )
-from ftf_offboard.laws import compiled
 from ftf_offboard.model import QuadrotorParams, QuadState, semi_implicit_euler_step
 from ftf_offboard.paper.compiled_loop import consensus_rows, graph_terms
 

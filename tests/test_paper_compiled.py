@@ -12,7 +12,10 @@ from ftf_offboard.model import QuadrotorParams
 from ftf_offboard.paper import PAPER_GRAPH, PAPER_INITIAL_POSITIONS_M, PAPER_OFFSETS_M
 from ftf_offboard.paper.batch import Scenario, simulate_batch
 from ftf_offboard.paper.closed_loop import ClosedLoopResult, simulate_closed_loop
-from ftf_offboard.paper.sweep import scaled_initial_positions, simulate_double_integrators
+from ftf_offboard.paper.sweep import (
+    scaled_initial_positions,
+    simulate_double_integrators,
+)
 from ftf_offboard.trajectories import LineTrajectory, paper_leader
 
 TOLERANCE = {"rtol": 1e-9, "atol": 1e-9}

@@ -95,13 +95,13 @@ def consensus_into(out: np.ndarray, positions: np.ndarray, velocities: np.ndarra
 @njit(cache=True)
 def _maximum(a: float, b: float) -> float:
     """np.maximum for floats (NaN wins)."""
-    return a if (a >= b or a != a) else b
+    return a if (a >= b or math.isnan(a)) else b
 
 
 @njit(cache=True)
 def _minimum(a: float, b: float) -> float:
     """np.minimum for floats (NaN wins)."""
-    return a if (a <= b or a != a) else b
+    return a if (a <= b or math.isnan(a)) else b
 
 
 @njit(cache=True)

@@ -10,7 +10,11 @@ The scenario's names and the simulators are re-exported here; figures and report
 (they import matplotlib).
 """
 
-from ftf_offboard.paper.closed_loop import ClosedLoopResult, select_vehicles, simulate_closed_loop
+from ftf_offboard.paper.closed_loop import (
+    ClosedLoopResult,
+    select_vehicles,
+    simulate_closed_loop,
+)
 from ftf_offboard.paper.scenario import (
     CONVERGENCE_THRESHOLDS_M,
     OBSERVER_THRESHOLD_RADPS2,

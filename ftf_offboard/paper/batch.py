@@ -34,7 +34,11 @@ from ftf_offboard.paper.closed_loop import (
     check_timing,
     select_vehicles,
 )
-from ftf_offboard.paper.compiled_loop import concatenate_rows, run_compiled, vehicle_rows
+from ftf_offboard.paper.compiled_loop import (
+    concatenate_rows,
+    run_compiled,
+    vehicle_rows,
+)
 
 
 @dataclass(frozen=True)
