@@ -1,4 +1,4 @@
-"""``ftf-offboard sim``: host N simulated PX4-like quadrotors on MAVLink/UDP until stopped.
+"""``ftf-offboard sim``: host N simulated PX4-like or ArduPilot-like quadrotors on MAVLink until stopped.
 
 When every socket is bound it prints one line, ``ready: N vehicles ...``, to stdout (flushed),
 so a parent process knows it can connect. SIGINT or SIGTERM stop it cleanly (exit 0).
@@ -15,7 +15,8 @@ from ftf_offboard import aio
 from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
 from ftf_offboard.sim.estimator import ESTIMATOR_ERRORS
-from ftf_offboard.sim.fleet import INNER_LOOP_PX4, INNER_LOOPS
+from ftf_offboard.sim.fleet import INNER_LOOPS
+from ftf_offboard.sim.personality import AUTOPILOT_PX4, AUTOPILOTS
 from ftf_offboard.sim.swarm import Swarm, SwarmOptions
 
 
@@ -46,9 +47,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-disturbances", action="store_true", help="switch the paper's disturbances off")
     parser.add_argument("--signing-key", default=None, metavar="HEX",
                         help="MAVLink 2 signing key, 64 hex digits: reject unsigned frames")
-    parser.add_argument("--inner-loop", choices=INNER_LOOPS, default=INNER_LOOP_PX4,
-                        help="px4: PX4 v1.16's attitude/rate controllers on SIH's airframe, with drag (default); "
-                             "paper: the paper's observer (24) and attitude law (27) on its model (2), (3)")
+    parser.add_argument("--autopilot", choices=AUTOPILOTS, default=AUTOPILOT_PX4,
+                        help="px4: behave as PX4 v1.16 (default); ardupilot: as ArduCopter 4.7 (modes, arming, "
+                             "GUIDED_NOGPS, parameters, streams; docs/sim.md)")
+    parser.add_argument("--tcp-base-port", type=int, default=None,
+                        help="vehicle i also listens for MAVLink on TCP this port + STEP·i (ArduPilot SITL: 5760)")
+    parser.add_argument("--tcp-port-step", type=int, default=10, metavar="STEP",
+                        help="spacing of the TCP ports (default 10, as ArduPilot SITL)")
+    parser.add_argument("--inner-loop", choices=INNER_LOOPS, default=None,
+                        help="px4: PX4 v1.16's attitude/rate controllers on SIH's airframe, with drag (default "
+                             "for --autopilot px4); paper: the paper's observer (24) and attitude law (27) on its "
+                             "model (2), (3); ardupilot: ArduCopter SITL's measured attitude response (default "
+                             "for --autopilot ardupilot)")
     parser.add_argument("--estimator-error", choices=ESTIMATOR_ERRORS, default="none",
                         help="none: telemetry reports the true state (default); sih: with the position and "
                              "velocity error of PX4's EKF2 on SIH, as measured")
@@ -113,7 +123,8 @@ def options_from_args(args: argparse.Namespace) -> SwarmOptions:
         speed=args.speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
         physics_rate_hz=args.physics_rate, disturbances=not args.no_disturbances,
         signing_key=_signing_key(args.signing_key), params=_params(args.param), inner_loop=args.inner_loop,
-        estimator_error=args.estimator_error,
+        estimator_error=args.estimator_error, autopilot=args.autopilot, tcp_base_port=args.tcp_base_port,
+        tcp_port_step=args.tcp_port_step,
     )
     options.validated()
     return options
@@ -133,8 +144,10 @@ async def _serve(options: SwarmOptions) -> int:
             f"{options.system_id_base + options.count - 1}, bound {options.host}:{ports[0]}-{ports[-1]}, "
             f"sending to {options.host}:{targets}"
             + (f", GCS {options.gcs_port}" if options.gcs_port is not None else "")
+            + (f", TCP {', '.join(str(p) for p in swarm.tcp_ports)}" if options.tcp_base_port is not None else "")
             + (", lockstep" if options.lockstep else f", speed {options.speed:g}")
-            + f", inner loop {options.inner_loop}",
+            + f", inner loop {options.resolved_inner_loop}"
+            + (f", autopilot {options.autopilot}" if options.autopilot != AUTOPILOT_PX4 else ""),
             flush=True,
         )
         stopped = asyncio.ensure_future(stop.wait())

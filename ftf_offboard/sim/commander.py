@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ftf_offboard.mavlink.px4 import Px4Mode, px4_base_mode
+from ftf_offboard.mavlink.px4 import MAV_AUTOPILOT_PX4, Px4Mode, px4_base_mode
 from ftf_offboard.sim.params import ParameterTable
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -83,6 +83,11 @@ class Commander:
         messages: STATUSTEXT lines (severity, text) waiting to be sent.
     """
 
+    AUTOPILOT = MAV_AUTOPILOT_PX4
+    """HEARTBEAT.autopilot."""
+    DOUBLE_MODE_ACK = True
+    """PX4 answers DO_SET_MODE twice: ACCEPTED at once, then the commander's result."""
+
     def __init__(self, params: ParameterTable) -> None:
         self._params = params
         self.mode = Px4Mode.AUTO_LOITER
@@ -104,6 +109,21 @@ class Commander:
         if mode is not self.mode:
             self.mode = mode
             self.mode_revision += 1
+
+    @property
+    def custom_mode(self) -> int:
+        """HEARTBEAT.custom_mode: PX4's main << 16 | sub << 24."""
+        return self.mode.custom_mode
+
+    @staticmethod
+    def mode_from_do_set_mode(main_mode: int, sub_mode: int) -> Px4Mode | None:
+        """The mode DO_SET_MODE's param2 (main) and param3 (sub) name, None if none."""
+        return Px4Mode.from_main_sub(main_mode, sub_mode)
+
+    @staticmethod
+    def mode_from_custom_mode(custom_mode: int) -> Px4Mode | None:
+        """The mode SET_MODE's custom_mode names, None if none."""
+        return Px4Mode.from_custom_mode(custom_mode)
 
     def base_mode(self, offboard_attitude: bool) -> int:
         """HEARTBEAT.base_mode; ``offboard_attitude``: attitude/position setpoints are fresh."""

@@ -8,7 +8,10 @@ waits or does I/O.
 Two inner-loop personalities (:data:`INNER_LOOPS`): ``px4`` (the default) flies PX4's attitude
 and rate controllers on SIH's airframe (:mod:`ftf_offboard.sim.px4_inner`,
 :mod:`ftf_offboard.sim.sih`); ``paper`` flies the paper's observer (24) and law (27) on the
-paper's model (2), (3) (:class:`~ftf_offboard.sim.firmware.AttitudeLoop`).
+paper's model (2), (3) (:class:`~ftf_offboard.sim.firmware.AttitudeLoop`); ``ardupilot`` flies
+ArduCopter SITL's measured attitude response (:mod:`ftf_offboard.sim.ardupilot_inner`). The
+autopilot personality (:mod:`ftf_offboard.sim.personality`) chooses the commanders, navigators
+and the parameter tables clients see.
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ import numpy as np
 from ftf_offboard.laws import AttitudeGains, ObserverGains
 from ftf_offboard.model import QuadrotorParams
 from ftf_offboard.sim.clock import MICROSECONDS_PER_SECOND, SimClock
-from ftf_offboard.sim.commander import Commander
 from ftf_offboard.sim.firmware import (
     KIND_ATTITUDE,
     KIND_POSITION,
@@ -33,8 +35,9 @@ from ftf_offboard.sim.firmware import (
     group_rows,
     position_control,
 )
-from ftf_offboard.sim.navigator import Navigator
+from ftf_offboard.sim.ardupilot_inner import DRAG_PER_S, ArduCopterInnerLoop
 from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS, ParameterTable
+from ftf_offboard.sim.personality import AUTOPILOT_PX4, build_vehicles
 from ftf_offboard.sim.physics import FleetDynamics, thrust_force
 from ftf_offboard.sim.px4_inner import Px4InnerGains, Px4InnerLoop
 from ftf_offboard.sim.sih import AirframeArrays, SihAirframe, motor_forces
@@ -46,7 +49,9 @@ INNER_LOOP_PX4 = "px4"
 """PX4 v1.16's attitude P → rate PID → allocation on SIH's airframe, drag included."""
 INNER_LOOP_PAPER = "paper"
 """The paper's observer (24) and attitude law (27) on its model (2), (3)."""
-INNER_LOOPS = (INNER_LOOP_PX4, INNER_LOOP_PAPER)
+INNER_LOOP_ARDUPILOT = "ardupilot"
+"""ArduCopter 4.7 SITL's measured attitude response (dead time + lag) on a quad with drag."""
+INNER_LOOPS = (INNER_LOOP_PX4, INNER_LOOP_PAPER, INNER_LOOP_ARDUPILOT)
 
 
 def attitude_loop_gains(params: ParameterTable) -> AttitudeLoopGains:
@@ -117,7 +122,8 @@ class Fleet:
         attitude_loop: the paper's attitude controller of every vehicle (``paper``).
         px4_loop: PX4's attitude/rate controllers and SIH's motors of every vehicle (``px4``).
         setpoints: what each vehicle's navigator asks the controllers for.
-        params, commanders, navigators: per vehicle.
+        params, commanders, navigators: per vehicle (``params``: the internal, PX4-named table).
+        wire_params: per vehicle, the parameter table clients read and set (PX4's: ``params``).
         origins_enu: ``(n, 3)`` each vehicle's local origin (its start point) in the world frame.
         landed: ``(n,)`` land detector output.
         last_setpoint_s: ``(n,)`` simulated time of each vehicle's last offboard setpoint (−inf: never).
@@ -132,6 +138,7 @@ class Fleet:
         clock: SimClock,
         model: QuadrotorParams | None = None,
         inner_loop: str = INNER_LOOP_PX4,
+        autopilot: str = AUTOPILOT_PX4,
     ) -> None:
         if inner_loop not in INNER_LOOPS:
             raise ValueError(f"inner loop must be one of {INNER_LOOPS}, got {inner_loop!r}")
@@ -141,12 +148,14 @@ class Fleet:
         self.model = model or QuadrotorParams()
         self.dynamics = FleetDynamics(initial_positions_enu, self.model)
         self.origins_enu = np.array(initial_positions_enu, dtype=float).reshape(n, 3)
-        self.params = [ParameterTable(param_overrides, sid) for sid in system_ids]
-        self.commanders = [Commander(p) for p in self.params]
-        self.navigators = [Navigator(i, self.origins_enu[i], self.params[i]) for i in range(n)]
+        self.autopilot = autopilot
+        self.params, self.wire_params, self.commanders, self.navigators = build_vehicles(
+            autopilot, param_overrides, system_ids, self.origins_enu, lambda i: self.dynamics.state.velocities[i],
+            1.0 / OUTER_RATE_HZ)
         self.setpoints = Setpoints(n)
         self.attitude_loop = AttitudeLoop(self.dynamics.state, self.model, [attitude_loop_gains(p) for p in self.params])
         self.px4_loop = Px4InnerLoop(n, self.dynamics.state.euler, [px4_inner_gains(p) for p in self.params])
+        self.ardupilot_loop = ArduCopterInnerLoop(n, self.dynamics.state.euler, MICROSECONDS_PER_SECOND // clock.step_us)
         self.landed = np.ones(n, dtype=bool)
         self._contact_since_s = np.full(n, -math.inf)
         self.last_setpoint_s = np.full(n, -math.inf)
@@ -211,11 +220,15 @@ class Fleet:
         """``(n, 3)`` the attitude setpoint the inner loop flies (ENU/FLU Euler)."""
         if self.inner_loop == INNER_LOOP_PX4:
             return self.px4_loop.angles_desired
+        if self.inner_loop == INNER_LOOP_ARDUPILOT:
+            return self.ardupilot_loop.angles_desired
         return self.attitude_loop.angles_desired
 
     def _physics_step(self, dt_s: float) -> None:
         if self.inner_loop == INNER_LOOP_PX4:
             self._physics_step_px4(dt_s)
+        elif self.inner_loop == INNER_LOOP_ARDUPILOT:
+            self._physics_step_ardupilot(dt_s)
         else:
             self._physics_step_paper(dt_s)
 
@@ -229,6 +242,16 @@ class Fleet:
         resting = dynamics.in_contact | ~self.motors_on
         if resting.any():
             loop.reset(resting)
+
+    def _physics_step_ardupilot(self, dt_s: float) -> None:
+        dynamics, loop = self.dynamics, self.ardupilot_loop
+        loop.step(dynamics.state, self.motors_on, dt_s)
+        thrust_n = thrust_force(self.thrust_command, self.model.mass, self.model.g, self._hover)
+        thrust_n[~self.motors_on] = 0.0
+        dynamics.step_translation(thrust_n, DRAG_PER_S, dt_s)
+        resting = dynamics.in_contact | ~self.motors_on
+        if resting.any():
+            loop.reset(resting, dynamics.state)
 
     def _physics_step_paper(self, dt_s: float) -> None:
         dynamics, loop = self.dynamics, self.attitude_loop
@@ -280,6 +303,8 @@ class Fleet:
                     )
         if self.inner_loop == INNER_LOOP_PX4:
             self.px4_loop.set_desired(desired, body_rates)
+        elif self.inner_loop == INNER_LOOP_ARDUPILOT:
+            self.ardupilot_loop.set_desired(desired, state.euler[:, 2])
         else:
             self.attitude_loop.set_desired(desired, state.euler[:, 2])
         self.thrust_command = thrust

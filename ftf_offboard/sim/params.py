@@ -227,6 +227,13 @@ class ParameterTable:
             self.revision += 1
         return spec
 
+    def set(self, name: str, value: float) -> None:
+        """Set ``name`` to ``value`` as it is (another personality's parameter table writes
+        through here, in its own units converted); counts as a change."""
+        if self._values[name] != value:
+            self._values[name] = float(value)
+            self.revision += 1
+
     def items(self) -> Iterable[tuple[ParamSpec, float]]:
         """Every (spec, value) pair in index order."""
         return ((spec, self._values[spec.name]) for spec in PARAM_SPECS)

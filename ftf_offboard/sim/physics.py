@@ -5,7 +5,8 @@ One :class:`FleetDynamics` holds every vehicle of the process in one
 vehicles): the paper's model (2), (3) via :func:`~ftf_offboard.model.semi_implicit_euler_step`
 (:meth:`FleetDynamics.step`, the ``paper`` inner loop), or PX4 SIH's airframe with motor forces,
 linear drag and body rates via :func:`~ftf_offboard.sim.sih.rigid_body_step`
-(:meth:`FleetDynamics.step_sih`, the ``px4`` inner loop).
+(:meth:`FleetDynamics.step_sih`, the ``px4`` inner loop), or translation only under an attitude
+set kinematically (:meth:`FleetDynamics.step_translation`, the ``ardupilot`` inner loop).
 World frame ENU, z up. Each vehicle stands on its own flat ground at the height it started
 from (its initial z), never sinks below it, and sits level and still while in contact.
 """
@@ -20,6 +21,7 @@ from ftf_offboard.model import (
     QuadrotorParams,
     QuadState,
     paper_disturbance,
+    position_acceleration,
     semi_implicit_euler_step,
 )
 from ftf_offboard.sim.sih import AirframeArrays, rigid_body_step
@@ -82,6 +84,15 @@ class FleetDynamics:
         contact as in :meth:`step`."""
         self._land(rigid_body_step(self.state, thrust_n, moment_flu_nm, self.disturbance(t_s), airframe, dt_s,
                                    self.params.g))
+
+    def step_translation(self, thrust_n: np.ndarray, drag_per_s: float, dt_s: float) -> None:
+        """Advance only positions and velocities by ``dt_s`` under thrust (N, ``(n,)``) along each
+        body z axis and linear drag ``drag_per_s`` · v per unit mass, the attitude being set by the
+        caller (the ``ardupilot`` inner loop); ground contact as in :meth:`step`."""
+        state = self.state
+        acceleration = position_acceleration(thrust_n, state.euler, self.params.mass, self.params.g)
+        velocities = state.velocities + dt_s * (acceleration - drag_per_s * state.velocities)
+        self._land(QuadState(state.positions + dt_s * velocities, velocities, state.euler, state.rates))
 
     def _land(self, state: QuadState) -> None:
         below = state.positions[:, 2] <= self.ground_z_m

@@ -1,8 +1,9 @@
-"""N simulated PX4-like quadrotors in one asyncio process, each its own MAVLink 2 endpoint.
+"""N simulated PX4-like (or ArduPilot-like) quadrotors in one asyncio process, each its own MAVLink 2 endpoint.
 
 :class:`Swarm` opens one UDP socket per vehicle (bound to ``bind_base_port + i``, sending to
 ``host:target_base_port + i`` as PX4's API link does) and, with ``gcs_port``, a second socket
-per vehicle sending to the ground-station port at PX4's "normal" rates. One task runs the
+per vehicle sending to the ground-station port at PX4's "normal" rates; with ``tcp_base_port``
+each vehicle also listens on TCP as ArduPilot SITL does. One task runs the
 simulated clock:
 
 - real time × ``speed`` by default: physics catches up with the clock in whole steps, then the
@@ -27,12 +28,20 @@ import numpy as np
 
 from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
+from ftf_offboard.mavlink.tcp_server import TcpServerEndpoint
 from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
 from ftf_offboard.sim.clock import MICROSECONDS_PER_SECOND, LockstepGate, SimClock
 from ftf_offboard.sim.estimator import ESTIMATOR_ERRORS, EstimatorError
-from ftf_offboard.sim.fleet import INNER_LOOP_PX4, INNER_LOOPS, OUTER_RATE_HZ, Fleet
-from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS, validate_overrides
-from ftf_offboard.sim.streams import GCS_RATES_HZ, ONBOARD_RATES_HZ, StreamSchedule
+from ftf_offboard.sim.fleet import INNER_LOOPS, OUTER_RATE_HZ, Fleet
+from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS
+from ftf_offboard.sim.personality import (
+    AUTOPILOT_PX4,
+    AUTOPILOTS,
+    DEFAULT_INNER_LOOP,
+    link_rates_hz,
+    validate_parameter_overrides,
+)
+from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
 from ftf_offboard.sim.vehicle import COMPONENT_ID, Link, Vehicle
 
@@ -77,8 +86,14 @@ class SwarmOptions:
             are rejected and counted, and everything sent is signed.
         params: parameter overrides applied to every vehicle, by name.
         inner_loop: ``"px4"`` (PX4 v1.16's attitude/rate controllers on SIH's airframe, with
-            drag; the default) or ``"paper"`` (the paper's observer (24) and law (27) on its
-            model (2), (3)).
+            drag), ``"paper"`` (the paper's observer (24) and law (27) on its model (2), (3)) or
+            ``"ardupilot"`` (ArduCopter SITL's measured attitude response); None (the default):
+            the personality's own (``px4`` for PX4, ``ardupilot`` for ArduPilot).
+        autopilot: the personality, ``"px4"`` (PX4 v1.16, the default) or ``"ardupilot"``
+            (ArduCopter 4.7: :mod:`ftf_offboard.sim.ardupilot`).
+        tcp_base_port: if set, vehicle i also listens for MAVLink on TCP
+            ``host:tcp_base_port + tcp_port_step · i`` (ArduPilot SITL: 5760 + 10 i).
+        tcp_port_step: the spacing of the TCP ports.
         estimator_error: ``"none"`` (telemetry reports the true state) or ``"sih"`` (EKF2's
             error on SIH added to the reported positions and velocities,
             :mod:`ftf_offboard.sim.estimator`).
@@ -101,13 +116,33 @@ class SwarmOptions:
     disturbances: bool = True
     signing_key: bytes | None = None
     params: Mapping[str, float] = field(default_factory=dict)
-    inner_loop: str = INNER_LOOP_PX4
+    inner_loop: str | None = None
     estimator_error: str = "none"
+    autopilot: str = AUTOPILOT_PX4
+    tcp_base_port: int | None = None
+    tcp_port_step: int = 10
+
+    @property
+    def resolved_inner_loop(self) -> str:
+        """The inner loop flown: ``inner_loop``, or the personality's own."""
+        return self.inner_loop if self.inner_loop is not None else DEFAULT_INNER_LOOP.get(self.autopilot, "px4")
+
+    def tcp_port(self, vehicle: int) -> int | None:
+        """The TCP port vehicle ``vehicle`` listens on, None without TCP."""
+        return None if self.tcp_base_port is None else self.tcp_base_port + self.tcp_port_step * vehicle
 
     def validated(self) -> tuple[np.ndarray, dict[str, float]]:
         """Check every option; returns the initial positions ``(count, 3)`` and the parameter
         overrides. Raises :class:`~ftf_offboard.errors.UsageError` naming the first bad option."""
-        if self.inner_loop not in INNER_LOOPS:
+        if self.autopilot not in AUTOPILOTS:
+            raise UsageError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {self.autopilot!r}")
+        if self.tcp_base_port is not None and not (
+            1 <= self.tcp_port_step and 1 <= self.tcp_base_port
+            and self.tcp_base_port + self.tcp_port_step * (self.count - 1) <= 65535
+        ):
+            raise UsageError(f"TCP base port {self.tcp_base_port} + {self.tcp_port_step} × {self.count - 1} "
+                             "leaves 1–65535 (the step must be ≥ 1)")
+        if self.inner_loop is not None and self.inner_loop not in INNER_LOOPS:
             raise UsageError(f"inner loop must be one of {', '.join(INNER_LOOPS)}, got {self.inner_loop!r}")
         if self.estimator_error not in ESTIMATOR_ERRORS:
             raise UsageError(f"estimator error must be one of {', '.join(ESTIMATOR_ERRORS)}, got {self.estimator_error!r}")
@@ -138,6 +173,8 @@ class SwarmOptions:
                              f"{step_us} µs physics step")
         if not (math.isfinite(self.lockstep_timeout_s) and self.lockstep_timeout_s > 0):
             raise UsageError(f"lockstep timeout must be > 0 s, got {self.lockstep_timeout_s}")
+        if self.signing_key is not None and self.tcp_base_port is not None:
+            raise UsageError("MAVLink signing is offered on UDP links only, not with a TCP port")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise UsageError(f"signing key must be 32 bytes, got {len(self.signing_key)}")
         if self.initial_positions_enu is None:
@@ -153,7 +190,7 @@ class SwarmOptions:
         if not self.disturbances:
             for name in DISTURBANCE_AMPLITUDE_PARAMS:
                 overrides.setdefault(name, 0.0)
-        return positions, validate_overrides(overrides)
+        return positions, validate_parameter_overrides(self.autopilot, overrides)
 
 
 class Swarm:
@@ -164,7 +201,8 @@ class Swarm:
         positions, overrides = options.validated()
         self.clock = SimClock(options.physics_rate_hz, options.speed)
         system_ids = [options.system_id_base + i for i in range(options.count)]
-        self.fleet = Fleet(positions, system_ids, overrides, self.clock, inner_loop=options.inner_loop)
+        self.fleet = Fleet(positions, system_ids, overrides, self.clock, inner_loop=options.resolved_inner_loop,
+                           autopilot=options.autopilot)
         self.estimator = EstimatorError(len(positions), seed=options.system_id_base) \
             if options.estimator_error == "sih" else None
         self.gate = LockstepGate(options.count, options.lockstep_timeout_s)
@@ -198,9 +236,13 @@ class Swarm:
             for i, vehicle in enumerate(self.vehicles):
                 target_port = options.target_base_port + (0 if options.single_target_port else i)
                 await self._open_link(vehicle, (options.host, options.bind_base_port + i),
-                                      (options.host, target_port), ONBOARD_RATES_HZ)
+                                      (options.host, target_port), link_rates_hz(options.autopilot, False))
                 if options.gcs_port is not None:
-                    await self._open_link(vehicle, (options.host, 0), (options.host, options.gcs_port), GCS_RATES_HZ)
+                    await self._open_link(vehicle, (options.host, 0), (options.host, options.gcs_port),
+                                          link_rates_hz(options.autopilot, True))
+                tcp_port = options.tcp_port(i)
+                if tcp_port is not None:
+                    await self._open_tcp_link(vehicle, (options.host, tcp_port))
         except BaseException:
             await self._close_endpoints()
             raise
@@ -228,6 +270,26 @@ class Swarm:
         link = Link(endpoint, StreamSchedule(rates, self.clock.now_us))
         holder.append(link)
         vehicle.links.append(link)
+
+    async def _open_tcp_link(self, vehicle: Vehicle, local: Address) -> None:
+        holder: list[Link] = []
+
+        def deliver(message: Any, addr: Address) -> None:
+            vehicle.handle(holder[0], message, addr)
+
+        endpoint = await TcpServerEndpoint.open(source_system=vehicle.system_id, source_component=COMPONENT_ID,
+                                                on_message=deliver, local=local)
+        self._endpoints.append(endpoint)  # type: ignore[arg-type]
+        link = Link(endpoint, StreamSchedule(link_rates_hz(self.options.autopilot, False),  # type: ignore[arg-type]
+                                             self.clock.now_us))
+        holder.append(link)
+        vehicle.links.append(link)
+
+    @property
+    def tcp_ports(self) -> list[int]:
+        """The TCP port each vehicle listens on (empty without TCP)."""
+        return [link.endpoint.local_address[1] for v in self.vehicles for link in v.links
+                if isinstance(link.endpoint, TcpServerEndpoint)]
 
     async def stop(self) -> None:
         """Stop the clock and close every socket (a clock failure is left in :attr:`failure`)."""

@@ -24,7 +24,7 @@ from ftf_offboard.frames import (
     flu_to_frd,
     geodetic_from_enu,
 )
-from ftf_offboard.mavlink.px4 import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR
+from ftf_offboard.mavlink.px4 import MAV_TYPE_QUADROTOR
 from ftf_offboard.sim.firmware import KIND_POSITION, KIND_RATES
 
 if TYPE_CHECKING:
@@ -151,12 +151,12 @@ def _wire_int(value: float, bounds: tuple[int, int]) -> int:
 
 
 def heartbeat(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
-    """HEARTBEAT: quadrotor, PX4, base_mode/custom_mode/system_status from the commander."""
+    """HEARTBEAT: quadrotor; autopilot, base_mode/custom_mode/system_status from the commander."""
     commander = vehicle.commander
     signal = vehicle.offboard_signal()
     return mavlink.MAVLink_heartbeat_message(
-        MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, commander.base_mode(vehicle.offboard_attitude_fresh()),
-        commander.mode.custom_mode, commander.system_status(signal), 3,
+        MAV_TYPE_QUADROTOR, commander.AUTOPILOT, commander.base_mode(vehicle.offboard_attitude_fresh()),
+        commander.custom_mode, commander.system_status(signal), 3,
     )
 
 

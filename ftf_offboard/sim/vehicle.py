@@ -27,9 +27,11 @@ from ftf_offboard.sim.commander import (
     TEMPORARILY_REJECTED,
     UNSUPPORTED,
 )
+from ftf_offboard.sim.ardupilot import data_stream_messages
 from ftf_offboard.sim.fleet import Fleet
 from ftf_offboard.sim.firmware import KIND_ATTITUDE, KIND_POSITION, KIND_RATES
 from ftf_offboard.sim.navigator import OffboardSetpoint
+from ftf_offboard.sim.personality import AUTOPILOT_ARDUPILOT
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import BUILDERS, FleetSnapshot
 
@@ -100,8 +102,8 @@ class Vehicle:
     ) -> None:
         self.index = index
         self.fleet = fleet
-        self.params = fleet.params[index]
-        self.system_id = int(self.params["MAV_SYS_ID"])
+        self.params = fleet.wire_params[index]
+        self.system_id = int(fleet.params[index]["MAV_SYS_ID"])
         self.commander = fleet.commanders[index]
         self.navigator = fleet.navigators[index]
         self.counters = VehicleCounters()
@@ -221,8 +223,9 @@ class Vehicle:
             if base_mode is None or not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = DENIED
             else:
-                self._ack(link, addr, message, command, ACCEPTED)
-                mode = Px4Mode.from_main_sub(_finite_int(p[1]) or 0, _finite_int(p[2]) or 0)
+                if commander.DOUBLE_MODE_ACK:
+                    self._ack(link, addr, message, command, ACCEPTED)
+                mode = commander.mode_from_do_set_mode(_finite_int(p[1]) or 0, _finite_int(p[2]) or 0)
                 result = TEMPORARILY_REJECTED if mode is None else commander.select_mode(mode, self.offboard_signal())
         elif command == mavlink.MAV_CMD_NAV_TAKEOFF:
             result = commander.command_mode(Px4Mode.AUTO_TAKEOFF)
@@ -267,7 +270,7 @@ class Vehicle:
         if not message.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.counters.invalid += 1
             return
-        mode = Px4Mode.from_custom_mode(message.custom_mode)
+        mode = self.commander.mode_from_custom_mode(message.custom_mode)
         if mode is None:
             self.counters.invalid += 1
             return
@@ -387,6 +390,15 @@ class Vehicle:
         if index is not None:
             self._param_value(link, index, None)
 
+    def _request_data_stream(self, link: Link, message: Any, addr: Address) -> None:
+        if self.fleet.autopilot != AUTOPILOT_ARDUPILOT:
+            self.counters.not_handled += 1
+            return
+        interval = -1 if not message.start_stop or message.req_message_rate <= 0 else round(
+            1_000_000 / message.req_message_rate)
+        for msg_id in data_stream_messages(message.req_stream_id):
+            link.schedule.set_interval(msg_id, interval, self.fleet.clock.now_us)
+
     def _timesync(self, link: Link, message: Any, addr: Address) -> None:
         if message.tc1 != 0:
             return
@@ -447,6 +459,7 @@ _HANDLERS: dict[int, _Handler] = {
     mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _Handler(Vehicle._param_request_list),
     mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _Handler(Vehicle._param_request_read),
     mavlink.MAVLINK_MSG_ID_PARAM_SET: _Handler(Vehicle._param_set),
+    mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: _Handler(Vehicle._request_data_stream),
     mavlink.MAVLINK_MSG_ID_TIMESYNC: _Handler(Vehicle._timesync),
     mavlink.MAVLINK_MSG_ID_PING: _Handler(Vehicle._ping, broadcast_ok=True),
     mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _Handler(Vehicle._mission_request_list),
