@@ -1,11 +1,13 @@
 """Inner-loop step responses of one real ArduPilot Copter SITL vehicle in GUIDED_NOGPS.
 
-    PYTHONPATH=. python3 benchmarks/ardupilot_step_response.py [--first K]
+    PYTHONPATH=. python3 benchmarks/ardupilot_step_response.py [--first K] [--builtin-only]
 
 Starts one ArduCopter SITL instance (``../shared/ardupilot-sitl``, instance K: TCP 5760+10·K,
 ``GUID_OPTIONS=8`` so ``thrust`` is thrust), flies ``benchmarks/step_response.py``'s sequence
 with its pymavlink client (roll, pitch and yaw steps from a hover, then a thrust step) over
-TCP, lands, stops the instance, and prints the figures and the dead time + first-order lag that
+TCP, lands, stops the instance; flies the same client against the built-in vehicle's ArduPilot
+personality (``ftf-offboard sim --autopilot ardupilot --lockstep``, TCP); prints, for each, the
+figures and the dead time + first-order lag that
 fits the roll and pitch crossing times (t10 = d + 0.105 T, t63 = d + T, t90 = d + 2.303 T, least
 squares): the numbers a ``[control.inner_loop]`` preset for ArduPilot takes.
 """
@@ -14,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +30,7 @@ if __package__ in (None, ""):
 
 from benchmarks import step_response
 from benchmarks.step_response import InnerLoopFigures, StepClient, StepFigures
+from ftf_offboard.ports import free_tcp_port, free_udp_port_block
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 ARDUPILOT_SITL = REPO_ROOT.parent / "shared" / "ardupilot-sitl" / "ardupilot-sitl"
@@ -81,37 +86,84 @@ def lag_fit(figures: StepFigures) -> tuple[float, float]:
     return float(delay), float(lag)
 
 
-def measure(first: int) -> dict[str, object]:
-    """Start instance ``first``, fly the steps, stop it; the figures and the fit."""
+def fly_sequence(client: ArduPilotStepClient) -> InnerLoopFigures:
+    """Wait for the EKF, take off in GUIDED_NOGPS, the roll, pitch, yaw and thrust steps, LAND."""
+    try:
+        client.wait_for_position()
+        client._receive()
+        client.fly(0.1, 0.0, 0.0, 0.0, 0.0)
+        yaw = float(client.euler[2])
+        client.takeoff(yaw)
+        roll = client.attitude_step(0, yaw)
+        pitch = client.attitude_step(1, yaw)
+        yaw_step = client.attitude_step(2, yaw)
+        hover = client.hover_thrust()
+        climb = client.thrust_step(yaw)
+        client.land()
+    finally:
+        client.close()
+    return InnerLoopFigures(roll, pitch, yaw_step, climb, hover)
+
+
+def measure_real(first: int) -> InnerLoopFigures:
+    """Start real SITL instance ``first`` (GUID_OPTIONS=8), fly the sequence, stop it."""
     started = subprocess.run([str(ARDUPILOT_SITL), "start", "1", "--first", str(first), "--param", "GUID_OPTIONS=8"],
                              capture_output=True, text=True, timeout=120, check=True)
     directory = started.stdout.strip().splitlines()[-1]
     try:
-        client = ArduPilotStepClient(5760 + 10 * first)
-        try:
-            client.wait_for_position()
-            client._receive()
-            client.fly(0.1, 0.0, 0.0, 0.0, 0.0)
-            yaw = float(client.euler[2])
-            client.takeoff(yaw)
-            roll = client.attitude_step(0, yaw)
-            pitch = client.attitude_step(1, yaw)
-            yaw_step = client.attitude_step(2, yaw)
-            hover = client.hover_thrust()
-            climb = client.thrust_step(yaw)
-            client.land()
-        finally:
-            client.close()
+        return fly_sequence(ArduPilotStepClient(5760 + 10 * first))
     finally:
         subprocess.run([str(ARDUPILOT_SITL), "stop", directory], capture_output=True, timeout=60, check=False)
-    figures = InnerLoopFigures(roll, pitch, yaw_step, climb, hover)
-    fits = [lag_fit(roll), lag_fit(pitch)]
+
+
+def measure_builtin(inner_loop: str = "ardupilot") -> InnerLoopFigures:
+    """``ftf-offboard sim --autopilot ardupilot --lockstep --inner-loop INNER_LOOP`` on a free TCP
+    port (GUID_OPTIONS=8), the same client and sequence, stopped afterwards."""
+    udp, tcp = free_udp_port_block(2), free_tcp_port()
+    argv = [sys.executable, "-m", "ftf_offboard.cli", "sim", "--autopilot", "ardupilot", "--tcp-base-port", str(tcp),
+            "--target-base-port", str(udp), "--bind-base-port", str(udp + 1), "--lockstep", "--inner-loop", inner_loop,
+            "--param", "GUID_OPTIONS=8"]
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                             start_new_session=True)
+    try:
+        line = child.stdout.readline() if child.stdout else ""
+        if not line.startswith("ready:"):
+            raise RuntimeError(f"ftf-offboard sim did not start: {line!r}")
+        return fly_sequence(ArduPilotStepClient(tcp))
+    finally:
+        os.killpg(child.pid, signal.SIGTERM)
+        child.wait(10)
+
+
+def summary(figures: InnerLoopFigures) -> dict[str, object]:
+    """The figures and the dead time + lag fits of roll and pitch."""
+    fits = [lag_fit(figures.roll), lag_fit(figures.pitch)]
     return {"figures": figures.as_dict(), "roll_fit_delay_lag_s": fits[0], "pitch_fit_delay_lag_s": fits[1],
             "fit_mean_delay_lag_s": [float(np.mean([f[0] for f in fits])), float(np.mean([f[1] for f in fits]))]}
+
+
+def table(columns: dict[str, InnerLoopFigures]) -> str:
+    """10/63/90 % times and overshoot per axis, climb and hover, one column per vehicle."""
+    names = list(columns)
+    lines = ["| | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names)]
+    for axis in ("roll", "pitch", "yaw"):
+        cells = [getattr(columns[n], axis) for n in names]
+        lines.append(f"| {axis} 10/63/90 % s, overshoot | " + " | ".join(
+            f"{c.t10_s:.3f} / {c.t63_s:.3f} / {c.t90_s:.3f}, {100 * c.overshoot:.1f} %" for c in cells) + " |")
+    lines.append("| climb at the thrust step, m | " + " | ".join(f"{columns[n].climb_m:.2f}" for n in names) + " |")
+    lines.append("| hover thrust | " + " | ".join(f"{columns[n].hover_thrust:.3f}" for n in names) + " |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--first", type=int, default=40, help="SITL instance number (TCP 5760+10·K)")
+    parser.add_argument("--builtin-only", action="store_true", help="only the built-in ArduPilot personality")
     args = parser.parse_args()
-    print(json.dumps(measure(args.first), indent=2))
+    columns = {"built-in ardupilot": measure_builtin()}
+    if not args.builtin_only and ARDUPILOT_SITL.exists():
+        columns["real ArduCopter 4.7 SITL"] = measure_real(args.first)
+    for name, figures in columns.items():
+        print(name, json.dumps(summary(figures), indent=2))
+    print(table(columns))

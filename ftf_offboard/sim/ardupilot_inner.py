@@ -2,16 +2,17 @@
 
 ArduCopter shapes every attitude target (``ATC_INPUT_TC`` 0.15 s) and then tracks the shaped
 target closely; its response to a 10° roll or pitch step on ArduCopter 4.7.0-dev SITL
-(``benchmarks/ardupilot_step_response.py``, docs/ardupilot.md) is fitted within 5 ms at 10, 63
-and 90 % by a dead time of 0.057 s and a first-order lag of 0.137 s, with no overshoot (0.8 %
-measured). This loop is that picture, kinematically: each vehicle's roll and pitch follow the
+(``benchmarks/ardupilot_step_response.py``, docs/ardupilot.md) is fitted within 15 ms at 10, 63
+and 90 % by a dead time of 0.059 s and a first-order lag of 0.137 s (two runs: 0.057 and 0.061 s
+dead time, 0.137 s lag both times), with no overshoot (0.5–0.8 % measured). This loop is that picture, kinematically: each vehicle's roll and pitch follow the
 desired ones delayed by :data:`TILT_DEAD_TIME_S` through a first-order lag
 :data:`TILT_LAG_S`; yaw follows with its own fit (:data:`YAW_DEAD_TIME_S`, :data:`YAW_LAG_S`;
 the 9.5 % overshoot of ArduPilot's yaw is not reproduced). The rigid body's rotation is not
 integrated from torques: ArduPilot's attitude controller rejects the torque disturbances the
 ``paper`` and ``px4`` loops feel, so none are applied. Thrust and drag act on the translational
 dynamics (:meth:`~ftf_offboard.sim.physics.FleetDynamics.step_translation`): the collective thrust
-is ``thrust · m g / MPC_THR_HOVER`` with the measured hover 0.369, and the drag
+is ``m g (thrust / MPC_THR_HOVER)^0.836`` with the measured hover 0.369 (the exponent fitted to
+the measured thrust step, :data:`THRUST_EXPONENT`), and the drag
 :data:`DRAG_PER_S` is what the disturbance observer measured on SITL's quad.
 """
 
@@ -22,8 +23,8 @@ import numpy as np
 from ftf_offboard.frames import wrap_angle
 from ftf_offboard.model import QuadState
 
-TILT_DEAD_TIME_S = 0.057
-"""Roll/pitch dead time fitted to ArduCopter 4.7 SITL's 10° steps, s."""
+TILT_DEAD_TIME_S = 0.059
+"""Roll/pitch dead time fitted to ArduCopter 4.7 SITL's 10° steps (mean of two runs), s."""
 TILT_LAG_S = 0.137
 """Roll/pitch first-order lag fitted to the same steps, s."""
 YAW_DEAD_TIME_S = 0.395
@@ -35,6 +36,16 @@ HOVER_THRUST = 0.369
 its MOT_THST_HOVER says 0.39)."""
 DRAG_PER_S = 0.25
 """Linear drag of SITL's quad per unit mass, 1/s (the observer's residual at 1 m/s: 0.25 m/s²)."""
+THRUST_EXPONENT = 0.836
+"""Collective thrust is m g (thrust / hover)^THRUST_EXPONENT: fitted so that the step client's
+2 s at thrust 0.7 climbs what it climbed on the real SITL (11.8 m; a linear map climbs 15.0 m).
+Near hover it gives +1.1 m/s² for hover + 0.05 (0.8 m/s² was measured there)."""
+
+
+def collective_thrust_n(thrust: np.ndarray, mass_kg: float, g: float, hover_thrust: np.ndarray) -> np.ndarray:
+    """Collective thrust force, N, of normalized thrust 0..1 on SITL's quad (:data:`THRUST_EXPONENT`)."""
+    ratio = np.clip(thrust, 0.0, 1.0) / hover_thrust
+    return mass_kg * g * ratio**THRUST_EXPONENT
 
 
 class ArduCopterInnerLoop:

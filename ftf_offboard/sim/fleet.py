@@ -35,7 +35,7 @@ from ftf_offboard.sim.firmware import (
     group_rows,
     position_control,
 )
-from ftf_offboard.sim.ardupilot_inner import DRAG_PER_S, ArduCopterInnerLoop
+from ftf_offboard.sim.ardupilot_inner import DRAG_PER_S, ArduCopterInnerLoop, collective_thrust_n
 from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS, ParameterTable
 from ftf_offboard.sim.personality import AUTOPILOT_PX4, build_vehicles
 from ftf_offboard.sim.physics import FleetDynamics, thrust_force
@@ -246,7 +246,7 @@ class Fleet:
     def _physics_step_ardupilot(self, dt_s: float) -> None:
         dynamics, loop = self.dynamics, self.ardupilot_loop
         loop.step(dynamics.state, self.motors_on, dt_s)
-        thrust_n = thrust_force(self.thrust_command, self.model.mass, self.model.g, self._hover)
+        thrust_n = collective_thrust_n(self.thrust_command, self.model.mass, self.model.g, self._hover)
         thrust_n[~self.motors_on] = 0.0
         dynamics.step_translation(thrust_n, DRAG_PER_S, dt_s)
         resting = dynamics.in_contact | ~self.motors_on
