@@ -26,6 +26,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.mavlink.codec import pack_unsigned, pack_wire_values
+from ftf_offboard.mavlink.tcp_server import set_no_delay
 from ftf_offboard.mavlink.transport import Address, LinkCounters, new_codec
 
 log = logging.getLogger(__name__)
@@ -76,6 +77,7 @@ class TcpEndpoint:
                 continue
             self.connections += 1
             self.last_error = ""
+            set_no_delay(writer)
             self._writer = writer
             self._reset_parser()
             try:

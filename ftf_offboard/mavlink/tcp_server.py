@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
 from collections.abc import Callable
 from typing import Any
 
@@ -31,6 +32,15 @@ CLOSE_TIMEOUT_S = 2.0
 """Longest wait for the connections to end when the endpoint closes, s."""
 _WRITE_BUFFER_LIMIT = 1 << 20
 """Bytes queued unsent to one client (it stopped reading) beyond which frames to it are dropped."""
+
+
+def set_no_delay(writer: asyncio.StreamWriter) -> None:
+    """Switch Nagle's algorithm off on the connection: every frame goes out at once (uvloop does
+    not do it by itself, and a lockstep simulator waits for each round trip)."""
+    sock = writer.get_extra_info("socket")
+    if sock is not None:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
 
 class TcpServerEndpoint:
@@ -73,6 +83,7 @@ class TcpServerEndpoint:
         if task is not None:
             self._tasks.add(task)
         peer: Address = writer.get_extra_info("peername")[:2]
+        set_no_delay(writer)
         self._clients[peer] = writer
         parser = new_codec(self.codec.srcSystem, self.codec.srcComponent)
         try:
