@@ -13,6 +13,7 @@ COPY pyproject.toml README.md ./
 COPY ftf_offboard ./ftf_offboard
 RUN pip install --no-cache-dir .
 COPY docker/formation.toml ./docker/formation.toml
+COPY sitl/ardupilot_sitl_3.toml ./sitl/ardupilot_sitl_3.toml
 
 ENTRYPOINT ["ftf-offboard"]
 CMD ["check", "/app/docker/formation.toml"]

@@ -5,6 +5,10 @@
 # UNTESTED: Docker does not run on the machine this project was built on; the PX4 image and
 # entrypoint details come from PX4's Tools/packaging/containers (px4io/px4-sitl, PX4 >= v1.17).
 # Host networking needs Linux; on Docker Desktop see docker/README.md.
+# ArduPilot instead (profile "ardupilot"): three ArduCopter 4.7 SITL instances built from
+# ArduPilot's source (docker/ardupilot-sitl.Dockerfile) and the supervisor flying
+# sitl/ardupilot_sitl_3.toml over TCP 5760+10i:
+#   docker compose -f docker/compose.yaml --profile ardupilot up --build ardupilot ardupilot_supervisor
 
 x-px4: &px4
   image: px4io/px4-sitl:${PX4_SITL_TAG:-latest}
@@ -41,3 +45,24 @@ services:
     # The supervisor waits for every vehicle's heartbeat and position itself; the sleep gives
     # PX4 time to boot and its estimator time to get a GPS origin first.
     entrypoint: ["sh", "-c", "sleep 15 && exec ftf-offboard fly /app/docker/formation.toml"]
+
+  ardupilot:
+    profiles: ["ardupilot"]
+    build:
+      context: ..
+      dockerfile: docker/ardupilot-sitl.Dockerfile
+    network_mode: host
+    command: ["3", "3"]          # 3 instances, homes 3 m apart along East (TCP 5760, 5770, 5780)
+
+  ardupilot_supervisor:
+    profiles: ["ardupilot"]
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    network_mode: host
+    depends_on: [ardupilot]
+    volumes:
+      - ./runs:/app/runs
+    # The connect phase waits up to 90 s for ArduPilot's EKF (≈ 41 s after the first connection);
+    # the sleep only lets the SITL processes open their ports.
+    entrypoint: ["sh", "-c", "sleep 5 && exec ftf-offboard fly /app/sitl/ardupilot_sitl_3.toml"]
