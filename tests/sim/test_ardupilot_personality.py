@@ -6,9 +6,13 @@ both thrust semantics of GUIDED_NOGPS and GUID_TIMEOUT (against the ground truth
 from __future__ import annotations
 
 import math
+import shutil
+import signal
+import subprocess
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -261,3 +265,66 @@ def test_after_guid_timeout_it_levels_and_holds_altitude_still_armed_in_guided_n
         assert after[:, 3].min() > 0.5, "nothing holds it horizontally"
         heartbeat = _heartbeat(client)
         assert heartbeat.base_mode & ARMED and heartbeat.custom_mode == GUIDED_NOGPS
+
+
+def _ready(child: Any) -> str:
+    line = child.stdout.readline()
+    assert line.startswith("ready:"), (line, child.stderr.read() if child.poll() is not None else "")
+    return line
+
+
+def test_the_command_line_serves_tcp_and_says_so(children: Any) -> None:
+    tcp, udp = free_tcp_port(), free_udp_port_block(2)
+    child = children.ftf_offboard("sim", "--autopilot", "ardupilot", "--tcp-base-port", str(tcp), "--target-base-port",
+                                  str(udp), "--bind-base-port", str(udp + 1))
+    line = _ready(child)
+    assert f"TCP {tcp}" in line and "inner loop ardupilot" in line and "autopilot ardupilot" in line
+    client = TcpClient(tcp)
+    try:
+        assert client.wait("HEARTBEAT").autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    finally:
+        client.close()
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (["--param", "GUID_OPTIONS=nan"], "GUID_OPTIONS"),
+    (["--param", "LAND_SPEED=9999"], "LAND_SPEED"),
+    (["--autopilot", "inav"], "--autopilot"),
+    (["--tcp-base-port", "65535", "--count", "2"], "TCP base port"),
+])
+def test_bad_arguments_are_one_line_errors(children: Any, args: list[str], fragment: str) -> None:
+    udp = free_udp_port_block(4)
+    child = children.ftf_offboard("sim", "--autopilot", "ardupilot", "--target-base-port", str(udp),
+                                  "--bind-base-port", str(udp + 2), *args)
+    _, err = child.communicate(timeout=20)
+    assert child.returncode == 2 and fragment in err and len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err
+
+
+@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
+def test_mavproxy_takes_it_for_arducopter_with_its_modes_and_parameters(children: Any, tmp_path: Path) -> None:
+    """MAVProxy over TCP: ArduCopter mode names (STABILIZE at boot, GUIDED_NOGPS after a SET_MODE
+    from another client) and ArduPilot's parameters, saved as plain floats."""
+    tcp, udp = free_tcp_port(), free_udp_port_block(2)
+    _ready(children.ftf_offboard("sim", "--autopilot", "ardupilot", "--tcp-base-port", str(tcp),
+                                 "--target-base-port", str(udp), "--bind-base-port", str(udp + 1)))
+    proxy = children.start(["mavproxy.py", f"--master=tcp:127.0.0.1:{tcp}", "--non-interactive"], cwd=tmp_path,
+                           stdin=subprocess.DEVNULL)
+    parameters = tmp_path / "mav.parm"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not parameters.exists():
+        time.sleep(0.2)
+    assert parameters.exists(), "MAVProxy saved no parameter file"
+    client = TcpClient(tcp)
+    try:
+        client.mav.set_mode_send(1, 1, GUIDED_NOGPS)
+        _heartbeat(client, lambda m: m.custom_mode == GUIDED_NOGPS)
+        time.sleep(1.5)
+    finally:
+        client.close()
+    proxy.send_signal(signal.SIGTERM)
+    out, _ = proxy.communicate(timeout=10)
+    assert "Detected vehicle 1:1" in out and "Mode STABILIZE" in out and "Mode GUIDED_NOGPS" in out, out
+    values = dict(line.split()[:2] for line in parameters.read_text().splitlines() if line.strip())
+    assert float(values["MOT_THST_HOVER"]) == pytest.approx(0.39)
+    assert float(values["MAV_SYSID"]) == 1.0 and float(values["GUID_TIMEOUT"]) == 3.0
