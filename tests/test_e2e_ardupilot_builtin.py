@@ -6,7 +6,8 @@ sets GUID_OPTIONS bit 3 and reads it back, GUIDED_NOGPS, arms, takes off, flies 
 circle, lands with LAND and waits for the vehicles' own disarm, exit 0. A mixed fleet puts one
 built-in PX4 vehicle (UDP) into the same formation; a refused arm is reported per vehicle with
 the personality's ArduPilot STATUSTEXT. The flights run on the vehicles' clock (``--clock
-vehicle``), so the results do not depend on the machine's load.
+vehicle``), so the results do not depend on the machine's load; the mixed fleet, from two
+simulators with two clocks, runs in real time on the wall clock.
 """
 
 from __future__ import annotations
@@ -27,7 +28,12 @@ CONFIG = REPO_ROOT / "sitl" / "ardupilot_sitl_3.toml"
 DURATION_S = 25.0
 """The formation phase, s (the real-SITL config's 60 s shortened; the circle is the same)."""
 STEADY_ERROR_BOUND_M = 0.10
-"""max‖e_i‖ over the last 10 s, m: issue 7's bound for real ArduPilot, held by the personality too."""
+"""max‖e_i‖ over the last 10 s, m: issue 7's bound for real ArduPilot, held by the personality too
+(measured 0.054 m in lockstep)."""
+MIXED_ERROR_BOUND_M = 0.30
+"""The same for the mixed fleet, which runs in real time on a shared machine, m: its control
+periods jitter with the load (measured 0.18 m on a 2-core machine at load 5; the real-ArduPilot
+mixed flight of tests/test_real_ardupilot.py, less loaded, 0.048 m)."""
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -70,20 +76,23 @@ def _config(directory: Path, tcp_base: int, *, px4_port: int | None = None) -> P
     return path
 
 
-def _start_ardupilot_sim(children: Any, tcp_base: int, count: int = 3) -> Any:
+LOCKSTEP = ("--lockstep", "--speed", "4")
+"""Lockstep at 50 Hz, 4× real time while nothing streams."""
+
+
+def _start_ardupilot_sim(children: Any, tcp_base: int, count: int = 3, timing: tuple[str, ...] = LOCKSTEP) -> Any:
     udp = free_udp_port_block(2 * count)
     positions = ";".join(f"{3 * k},0,0" for k in range(count))
     child = children.ftf_offboard("sim", "--autopilot", "ardupilot", "--count", str(count), "--tcp-base-port",
                                   str(tcp_base), "--tcp-port-step", "1", "--target-base-port", str(udp),
-                                  "--bind-base-port", str(udp + count), f"--initial-positions={positions}",
-                                  "--lockstep", "--speed", "4")
+                                  "--bind-base-port", str(udp + count), f"--initial-positions={positions}", *timing)
     line = child.stdout.readline()
     assert line.startswith("ready:") and "autopilot ardupilot" in line, (line, child.stderr.read())
     return child
 
 
-def _fly(children: Any, config: Path, run_dir: Path) -> tuple[int, str]:
-    child = children.ftf_offboard("fly", str(config), "--clock", "vehicle", "--out", str(run_dir), "--quiet")
+def _fly(children: Any, config: Path, run_dir: Path, clock: str = "vehicle") -> tuple[int, str]:
+    child = children.ftf_offboard("fly", str(config), "--clock", clock, "--out", str(run_dir), "--quiet")
     _, err = child.communicate(timeout=500)
     return child.returncode, err
 
@@ -115,21 +124,23 @@ def test_the_ardupilot_config_flies_the_builtin_ardupilot_personality(children: 
 
 def test_a_mixed_fleet_of_builtin_ardupilot_and_px4_personalities(children: Any, tmp_path: Path) -> None:
     """ap_0 and ap_1 are ArduPilot personalities over TCP, px4_2 the PX4 personality over UDP,
-    each in its own lockstep simulator: one formation, both adapters, all landed, exit 0."""
+    each in its own simulator: one formation, both adapters, all landed, exit 0. Two simulators
+    have two clocks, so both run in real time and the supervisor on the wall clock (as with real
+    vehicles); lockstep would let each clock run on its own once the setpoints stop."""
     tcp_base = _free_tcp_block(2)
-    _start_ardupilot_sim(children, tcp_base, count=2)
+    _start_ardupilot_sim(children, tcp_base, count=2, timing=())
     px4_port = free_udp_port_block(2)
     px4 = children.ftf_offboard("sim", "--target-base-port", str(px4_port), "--bind-base-port", str(px4_port + 1),
-                                "--sysid-base", "3", "--initial-positions=6,0,0", "--lockstep", "--speed", "4")
+                                "--sysid-base", "3", "--initial-positions=6,0,0")
     assert px4.stdout.readline().startswith("ready:")
     run_dir = tmp_path / "run"
-    code, err = _fly(children, _config(tmp_path, tcp_base, px4_port=px4_port), run_dir)
+    code, err = _fly(children, _config(tmp_path, tcp_base, px4_port=px4_port), run_dir, clock="wall")
     assert code == 0, err
     vehicles = _summary(run_dir)["vehicles"]
     assert {v["role"] for v in vehicles.values()} == {"landed"}, vehicles
     assert all(v["armed"] is False for v in vehicles.values()), vehicles
     assert vehicles["ap_0"]["last_mode"] == "LAND" and vehicles["ap_1"]["last_mode"] == "LAND", vehicles
-    assert _last_10_s_worst_error(run_dir) < STEADY_ERROR_BOUND_M
+    assert _last_10_s_worst_error(run_dir) < MIXED_ERROR_BOUND_M
 
 
 def _set_parameter(port: int, system_id: int, name: str, value: float) -> None:

@@ -183,9 +183,8 @@ def behaviour(port: int, timeout_s: float) -> dict[str, Any]:
     """Boot, streams, GUIDED_NOGPS, arm, the climb-rate meaning of thrust, GUID_TIMEOUT, LAND."""
     probe = _Probe(port, timeout_s)
     try:
-        out: dict[str, Any] = {"boot": probe.fields()}
-        probe.pump(1.0)
-        out["unrequested"] = probe.types - {"BAD_DATA"}
+        probe.pump(3.0)
+        out: dict[str, Any] = {"unrequested": probe.types - {"BAD_DATA"}, "boot": probe.fields()}
         for message_id in (30, 32):
             probe.command(511, message_id, 20000)
         deadline = time.monotonic() + timeout_s
@@ -260,11 +259,13 @@ def test_builtin_ardupilot_mode_sequence_and_thrust_semantics_match_real_arducop
     finally:
         os.killpg(sim.pid, signal.SIGTERM)
         sim.wait(10)
-    for phase in ("boot", "guided_nogps", "armed_on_ground", "flying", "after_timeout", "land", "landed"):
-        assert builtin[phase] == real[phase], (phase, real[phase], builtin[phase])
-    assert builtin["arm_in_land"] == real["arm_in_land"] == ["Arm: LAND mode not armable"]
+    mismatches = [f"{phase}: real {real[phase]}, built-in {builtin[phase]}"
+                  for phase in ("boot", "guided_nogps", "armed_on_ground", "flying", "after_timeout", "land", "landed",
+                                "arm_in_land", "texts") if builtin[phase] != real[phase]]
+    assert mismatches == [], (mismatches, real, builtin)
+    assert real["arm_in_land"] == ["Arm: LAND mode not armable"]
+    assert real["texts"] == ["Arming motors", "Disarming motors"]
     assert builtin["unrequested"] <= real["unrequested"] <= {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "TIMESYNC"}
-    assert abs(real["hold_drift_m"]) < 0.2 and abs(builtin["hold_drift_m"]) < 0.2
-    assert builtin["descent_mps"] == pytest.approx(real["descent_mps"], abs=0.1)
-    assert builtin["levelled_after_s"] == pytest.approx(real["levelled_after_s"], abs=0.4)
-    assert builtin["texts"] == real["texts"] == ["Arming motors", "Disarming motors"]
+    assert abs(real["hold_drift_m"]) < 0.2 and abs(builtin["hold_drift_m"]) < 0.2, (real, builtin)
+    assert builtin["descent_mps"] == pytest.approx(real["descent_mps"], abs=0.1), (real, builtin)
+    assert builtin["levelled_after_s"] == pytest.approx(real["levelled_after_s"], abs=0.4), (real, builtin)
