@@ -328,3 +328,28 @@ def test_mavproxy_takes_it_for_arducopter_with_its_modes_and_parameters(children
     values = dict(line.split()[:2] for line in parameters.read_text().splitlines() if line.strip())
     assert float(values["MOT_THST_HOVER"]) == pytest.approx(0.39)
     assert float(values["MAV_SYSID"]) == 1.0 and float(values["GUID_TIMEOUT"]) == 3.0
+
+
+def test_garbage_on_the_tcp_stream_is_counted_and_the_stream_goes_on() -> None:
+    """Random bytes and a frame with a broken CRC on the stream: counted by the TCP endpoint,
+    never raised; requests on the same connection are answered again (the parser may take a
+    frame or two to find the frame boundaries again, as a serial link does)."""
+    with ardupilot_vehicle() as (thread, client):
+        _heartbeat(client)
+        rng = np.random.default_rng(7)
+        frame = bytearray(client.mav.param_request_read_encode(1, 1, b"GUID_TIMEOUT", -1).pack(client.mav))
+        frame[-1] ^= 0xFF
+        client.connection.write(bytes(rng.integers(0, 256, 300, dtype=np.uint8)) + bytes(frame))
+        answer = None
+        for _ in range(10):
+            client.mav.param_request_read_send(1, 1, b"GUID_TIMEOUT", -1)
+            try:
+                answer = client.wait("PARAM_VALUE", 0.5, lambda m: m.param_id == "GUID_TIMEOUT")
+                break
+            except AssertionError:
+                continue
+        assert answer is not None and answer.param_value == 3.0, "a frame the garbage swallowed is lost, not the stream"
+        swarm = thread.swarm
+        assert swarm is not None
+        counters = thread.call(lambda: swarm.vehicles[0].links[-1].endpoint.counters.as_dict())
+        assert counters["bad_crc"] + counters["malformed"] >= 1 and counters["handler_errors"] == 0, counters
