@@ -42,7 +42,7 @@ HOVER_GUESS = 0.37
 class ArduPilotStepClient(StepClient):
     """The step client over TCP to ArduPilot: streams asked for, GUIDED_NOGPS, LAND by mode."""
 
-    def __init__(self, port: int, timeout_s: float = 120.0) -> None:  # noqa: D107
+    def __init__(self, port: int, timeout_s: float = 120.0) -> None:
         self._connect(f"tcp:127.0.0.1:{port}", f"TCP {port}", timeout_s, HOVER_GUESS)
         for message_id in (30, 32):
             self._command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 20000)

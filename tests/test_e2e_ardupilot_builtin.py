@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from ftf_offboard.ports import free_tcp_port, free_udp_port_block
+from ftf_offboard.ports import free_udp_port_block
 from ftf_offboard.run_metrics import formation_series
 
 REPO_ROOT = Path(__file__).resolve().parent.parent

@@ -244,8 +244,8 @@ class ArduCopterCommander:
     AUTOPILOT = MAV_AUTOPILOT_ARDUPILOTMEGA
     DOUBLE_MODE_ACK = False
     """ArduPilot answers DO_SET_MODE once."""
-    failsafe = False
     terminated = False
+    """No flight termination here (the fleet keeps the motors of a terminated vehicle off)."""
 
     def __init__(self, wire: ArduPilotParameters, internal: ParameterTable, battery_voltage_v: float) -> None:
         self._wire = wire
@@ -361,9 +361,6 @@ class ArduCopterCommander:
         delay = self._wire["DISARM_DELAY"]
         if delay > 0 and on_ground_s >= delay:
             self.disarm(landed=True, forced=False)
-
-    def takeoff_complete(self) -> None:
-        """No NAV_TAKEOFF here (see :meth:`command_mode`)."""
 
 
 # -- what each mode flies ---------------------------------------------------------------------------

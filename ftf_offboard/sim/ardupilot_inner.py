@@ -42,7 +42,7 @@ THRUST_EXPONENT = 0.836
 Near hover it gives +1.1 m/s² for hover + 0.05 (0.8 m/s² was measured there)."""
 
 
-def collective_thrust_n(thrust: np.ndarray, mass_kg: float, g: float, hover_thrust: np.ndarray) -> np.ndarray:
+def collective_thrust_n(thrust: np.ndarray, mass_kg: float | np.ndarray, g: float, hover_thrust: np.ndarray) -> np.ndarray:
     """Collective thrust force, N, of normalized thrust 0..1 on SITL's quad (:data:`THRUST_EXPONENT`)."""
     ratio = np.clip(thrust, 0.0, 1.0) / hover_thrust
     return mass_kg * g * ratio**THRUST_EXPONENT

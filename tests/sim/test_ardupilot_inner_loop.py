@@ -21,7 +21,11 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from benchmarks.ardupilot_step_response import ARDUPILOT_SITL, measure_builtin, measure_real
+from benchmarks.ardupilot_step_response import (
+    ARDUPILOT_SITL,
+    measure_builtin,
+    measure_real,
+)
 from benchmarks.step_response import StepFigures, step_figures
 from ftf_offboard.laws.thrust import STANDARD_GRAVITY_MPS2
 from ftf_offboard.model import QuadState

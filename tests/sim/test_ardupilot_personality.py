@@ -24,7 +24,6 @@ from ftf_offboard.frames import attitude_quaternion_ned
 from ftf_offboard.ports import free_tcp_port, free_udp_port_block
 from ftf_offboard.sim import SwarmOptions
 from ftf_offboard.sim.ardupilot_inner import HOVER_THRUST
-
 from tests.sim.conftest import GCS_COMPONENT_ID, GCS_SYSTEM_ID, Client, SwarmThread
 
 GUIDED_NOGPS, LAND, STABILIZE = 20, 9, 0
@@ -35,7 +34,7 @@ ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 class TcpClient(Client):
     """The pymavlink ground station on the vehicle's TCP port (ArduPilot SITL's serial0)."""
 
-    def __init__(self, port: int, target_system: int = 1) -> None:  # noqa: D107 - as Client
+    def __init__(self, port: int, target_system: int = 1) -> None:
         self.connection = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=GCS_SYSTEM_ID,
                                                      source_component=GCS_COMPONENT_ID)
         self.target_system = target_system
