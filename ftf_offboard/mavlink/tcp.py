@@ -26,7 +26,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.mavlink.codec import pack_unsigned, pack_wire_values
-from ftf_offboard.mavlink.tcp_server import set_no_delay
+from ftf_offboard.mavlink.tcp_server import deliver_stream_messages, set_no_delay
 from ftf_offboard.mavlink.transport import Address, LinkCounters, new_codec
 
 log = logging.getLogger(__name__)
@@ -113,24 +113,7 @@ class TcpEndpoint:
             counters.malformed += 1
             self._reset_parser()
             return
-        for message in messages:
-            message_id = message.get_msgId()
-            if message_id == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
-                if "crc" in message.reason.lower():
-                    counters.bad_crc += 1
-                else:
-                    counters.malformed += 1
-                continue
-            if message_id == mavlink2.MAVLINK_MSG_ID_UNKNOWN:
-                counters.unknown_message_id += 1
-                continue
-            counters.messages_received += 1
-            try:
-                self._on_message(message, self.address)
-            except Exception as error:  # noqa: BLE001 - as the UDP endpoint: count, log, carry on
-                counters.handler_errors += 1
-                log.warning("%s from TCP %s:%d: handler failed: %s: %s", message.get_type(), *self.address,
-                            type(error).__name__, error)
+        deliver_stream_messages(counters, messages, self._on_message, self.address)
 
     def pack(self, message: Any) -> bytes:
         """Encode ``message`` as a frame from our ids, advancing the sequence."""
@@ -173,3 +156,4 @@ def _reason(error: BaseException) -> str:
     if isinstance(error, asyncio.TimeoutError):
         return f"no answer within {CONNECT_TIMEOUT_S:g} s"
     return getattr(error, "strerror", None) or str(error) or type(error).__name__
+

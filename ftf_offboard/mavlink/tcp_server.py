@@ -112,24 +112,7 @@ class TcpServerEndpoint:
             parser.buf = bytearray()
             parser.buf_index = 0
             return
-        for message in messages:
-            message_id = message.get_msgId()
-            if message_id == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
-                if "crc" in message.reason.lower():
-                    counters.bad_crc += 1
-                else:
-                    counters.malformed += 1
-                continue
-            if message_id == mavlink2.MAVLINK_MSG_ID_UNKNOWN:
-                counters.unknown_message_id += 1
-                continue
-            counters.messages_received += 1
-            try:
-                self._on_message(message, peer)
-            except Exception as error:  # noqa: BLE001 - as the UDP endpoint: count, log, carry on
-                counters.handler_errors += 1
-                log.warning("%s from TCP %s:%d: handler failed: %s: %s", message.get_type(), *peer,
-                            type(error).__name__, error)
+        deliver_stream_messages(counters, messages, self._on_message, peer)
 
     def send(self, message: Any, addr: Address | None = None) -> None:
         """Send ``message`` to the client ``addr``, or to every client connected."""
@@ -162,3 +145,27 @@ class TcpServerEndpoint:
             await asyncio.wait(set(self._tasks), timeout=CLOSE_TIMEOUT_S)
         if self._server is not None:
             await self._server.wait_closed()
+
+
+def deliver_stream_messages(counters: Any, messages: list[Any], on_message: Any, peer: Address) -> None:
+    """Count what a TCP stream's parser returned and hand every good message to ``on_message``
+    (a BAD_DATA counts as a bad CRC or as malformed, an unknown id as such); a handler that
+    raises is counted and logged in one line, and the stream carries on."""
+    for message in messages:
+        message_id = message.get_msgId()
+        if message_id == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
+            if "crc" in message.reason.lower():
+                counters.bad_crc += 1
+            else:
+                counters.malformed += 1
+            continue
+        if message_id == mavlink2.MAVLINK_MSG_ID_UNKNOWN:
+            counters.unknown_message_id += 1
+            continue
+        counters.messages_received += 1
+        try:
+            on_message(message, peer)
+        except Exception as error:  # noqa: BLE001 - as the UDP endpoint: count, log, carry on
+            counters.handler_errors += 1
+            log.warning("%s from TCP %s:%d: handler failed: %s: %s", message.get_type(), *peer,
+                        type(error).__name__, error)
