@@ -36,6 +36,7 @@ from ftf_offboard.sim.firmware import (
 from ftf_offboard.sim.navigator import Navigator
 from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS, ParameterTable
 from ftf_offboard.sim.physics import FleetDynamics, thrust_force
+from ftf_offboard.sim import px4_kernel
 from ftf_offboard.sim.px4_inner import Px4InnerGains, Px4InnerLoop
 from ftf_offboard.sim.sih import AirframeArrays, SihAirframe, motor_forces
 
@@ -122,6 +123,8 @@ class Fleet:
         landed: ``(n,)`` land detector output.
         last_setpoint_s: ``(n,)`` simulated time of each vehicle's last offboard setpoint (−inf: never).
         thrust_command: ``(n,)`` normalized thrust the controllers ask for (before the motors).
+        compiled: the ``px4`` physics steps run in :mod:`~ftf_offboard.sim.px4_kernel`'s compiled
+            kernel (default: when numba is installed) rather than step by step in numpy.
     """
 
     def __init__(
@@ -132,11 +135,13 @@ class Fleet:
         clock: SimClock,
         model: QuadrotorParams | None = None,
         inner_loop: str = INNER_LOOP_PX4,
+        compiled: bool | None = None,
     ) -> None:
         if inner_loop not in INNER_LOOPS:
             raise ValueError(f"inner loop must be one of {INNER_LOOPS}, got {inner_loop!r}")
         n = len(initial_positions_enu)
         self.inner_loop = inner_loop
+        self.compiled = px4_kernel.AVAILABLE if compiled is None else compiled and px4_kernel.AVAILABLE
         self.clock = clock
         self.model = model or QuadrotorParams()
         self.dynamics = FleetDynamics(initial_positions_enu, self.model)
@@ -195,6 +200,10 @@ class Fleet:
             next_outer = (clock.now_us // self._outer_us + 1) * self._outer_us
             steps = (min(next_outer, until_us) - clock.now_us) // step_us
             if self._all_at_rest():
+                clock.now_us += steps * step_us
+                continue
+            if self.compiled and self.inner_loop == INNER_LOOP_PX4:
+                px4_kernel.advance_px4(self, steps)
                 clock.now_us += steps * step_us
                 continue
             for _ in range(steps):
