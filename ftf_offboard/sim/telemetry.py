@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from functools import cached_property
+from typing import Any, Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -25,10 +25,8 @@ from ftf_offboard.frames import (
     geodetic_from_enu,
 )
 from ftf_offboard.mavlink.px4 import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR
+from ftf_offboard.sim.commander import Commander
 from ftf_offboard.sim.firmware import KIND_POSITION, KIND_RATES
-
-if TYPE_CHECKING:
-    from ftf_offboard.sim.vehicle import Vehicle
 
 SENSORS_PRESENT = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -70,32 +68,98 @@ _ATTITUDE_TARGET_ATTITUDE_IGNORED = 128
 _POSITION_TARGET_ALL_IGNORED = 0x0DFF
 
 
-@dataclass
 class FleetSnapshot:
     """The fleet at one simulated instant, in MAVLink's units and frames, as Python lists.
 
     Per vehicle: ``position_ned`` (local, m), ``velocity_ned`` (m/s), ``euler_ned`` (rad),
-    ``rates_frd`` (rad/s), ``quaternion`` (w, x, y, z), ``lat_e7``/``lon_e7``, ``alt_mm`` AMSL,
-    ``relative_alt_mm``, ``heading_cdeg``, ``target_quaternion``/``target_thrust`` (what the
-    attitude loop is asked to fly) and ``target_position_ned``.
+    ``rates_frd`` (rad/s), ``quaternion`` (w, x, y, z), ``lat_e7``/``lon_e7``, ``alt_m`` AMSL,
+    ``relative_alt_m``, ``heading_cdeg``, ``target_quaternion``/``target_thrust`` (what the
+    attitude loop is asked to fly) and ``target_position_ned``. Each is converted (vectorized
+    over the fleet) when first read, so a batch that sends only the high-rate streams never
+    pays for the 10 Hz ones; the state is copied at capture, so later physics steps cannot
+    change it.
     """
 
-    time_boot_ms: int
-    time_usec: int
-    position_ned: list[list[float]]
-    velocity_ned: list[list[float]]
-    euler_ned: list[list[float]]
-    rates_frd: list[list[float]]
-    quaternion: list[list[float]]
-    lat_e7: list[int]
-    lon_e7: list[int]
-    alt_m: list[float]
-    relative_alt_m: list[float]
-    heading_cdeg: list[int]
-    target_quaternion: list[list[float]]
-    target_thrust: list[float]
-    target_position_ned: list[list[float]]
-    target_kind: list[int]
+    def __init__(self, now_us: int, positions_enu: np.ndarray, velocities_enu: np.ndarray, euler_enu: np.ndarray,
+                 rates_flu: np.ndarray, origins_enu: np.ndarray, home: GeodeticOrigin, target_euler_enu: np.ndarray,
+                 target_thrust: np.ndarray, target_position_enu: np.ndarray, target_kind: np.ndarray) -> None:
+        self.time_boot_ms = now_us // 1000
+        self.time_usec = now_us
+        self._positions_enu = np.array(positions_enu, dtype=float)
+        self._velocities_enu = np.array(velocities_enu, dtype=float)
+        self._euler_enu = np.array(euler_enu, dtype=float)
+        self._rates_flu = np.array(rates_flu, dtype=float)
+        self._origins_enu = origins_enu
+        self._home = home
+        self._target_euler_enu = np.array(target_euler_enu, dtype=float)
+        self._target_thrust = np.array(target_thrust, dtype=float)
+        self._target_position_enu = np.array(target_position_enu, dtype=float)
+        self._target_kind = np.array(target_kind)
+
+    @cached_property
+    def position_ned(self) -> list[list[float]]:
+        return enu_to_ned(self._positions_enu - self._origins_enu).tolist()
+
+    @cached_property
+    def velocity_ned(self) -> list[list[float]]:
+        return enu_to_ned(self._velocities_enu).tolist()
+
+    @cached_property
+    def _euler_ned(self) -> np.ndarray:
+        return euler_enu_to_ned(self._euler_enu)
+
+    @cached_property
+    def euler_ned(self) -> list[list[float]]:
+        return self._euler_ned.tolist()
+
+    @cached_property
+    def rates_frd(self) -> list[list[float]]:
+        return flu_to_frd(self._rates_flu).tolist()
+
+    @cached_property
+    def quaternion(self) -> list[list[float]]:
+        return attitude_quaternion_ned(self._euler_enu).tolist()
+
+    @cached_property
+    def _geodetic(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return geodetic_from_enu(self._positions_enu, self._home)
+
+    @cached_property
+    def lat_e7(self) -> list[int]:
+        return np.nan_to_num(np.round(self._geodetic[0] * 1e7)).astype(np.int64).tolist()
+
+    @cached_property
+    def lon_e7(self) -> list[int]:
+        return np.nan_to_num(np.round(self._geodetic[1] * 1e7)).astype(np.int64).tolist()
+
+    @cached_property
+    def alt_m(self) -> list[float]:
+        return self._geodetic[2].tolist()
+
+    @cached_property
+    def relative_alt_m(self) -> list[float]:
+        return (self._positions_enu[:, 2] - self._origins_enu[:, 2]).tolist()
+
+    @cached_property
+    def heading_cdeg(self) -> list[int]:
+        heading_deg = np.mod(np.degrees(self._euler_ned[:, 2]), 360.0)
+        return (np.nan_to_num(np.round(heading_deg * 100.0)).astype(np.int64) % 36000).tolist()
+
+    @cached_property
+    def target_quaternion(self) -> list[list[float]]:
+        return attitude_quaternion_ned(self._target_euler_enu).tolist()
+
+    @cached_property
+    def target_thrust(self) -> list[float]:
+        return np.clip(self._target_thrust, 0.0, 1.0).tolist()
+
+    @cached_property
+    def target_position_ned(self) -> list[list[float]]:
+        return enu_to_ned(self._target_position_enu - self._origins_enu).tolist()
+
+    @cached_property
+    def target_kind(self) -> list[int]:
+        return self._target_kind.tolist()
 
 
 def capture_snapshot(
@@ -111,31 +175,30 @@ def capture_snapshot(
     target_position_enu: np.ndarray,
     target_kind: np.ndarray,
 ) -> FleetSnapshot:
-    """Convert the fleet's state (world ENU/FLU arrays) into a :class:`FleetSnapshot`."""
-    euler_ned = euler_enu_to_ned(euler_enu)
-    lat, lon, alt = geodetic_from_enu(positions_enu, home)
-    heading_deg = np.mod(np.degrees(euler_ned[:, 2]), 360.0)
-    return FleetSnapshot(
-        time_boot_ms=now_us // 1000,
-        time_usec=now_us,
-        position_ned=enu_to_ned(positions_enu - origins_enu).tolist(),
-        velocity_ned=enu_to_ned(velocities_enu).tolist(),
-        euler_ned=euler_ned.tolist(),
-        rates_frd=flu_to_frd(rates_flu).tolist(),
-        quaternion=attitude_quaternion_ned(euler_enu).tolist(),
-        lat_e7=np.nan_to_num(np.round(lat * 1e7)).astype(np.int64).tolist(),
-        lon_e7=np.nan_to_num(np.round(lon * 1e7)).astype(np.int64).tolist(),
-        alt_m=alt.tolist(),
-        relative_alt_m=(positions_enu[:, 2] - origins_enu[:, 2]).tolist(),
-        heading_cdeg=(np.nan_to_num(np.round(heading_deg * 100.0)).astype(np.int64) % 36000).tolist(),
-        target_quaternion=attitude_quaternion_ned(target_euler_enu).tolist(),
-        target_thrust=np.clip(target_thrust, 0.0, 1.0).tolist(),
-        target_position_ned=enu_to_ned(target_position_enu - origins_enu).tolist(),
-        target_kind=target_kind.tolist(),
-    )
+    """The fleet's state (world ENU/FLU arrays) as a :class:`FleetSnapshot`."""
+    return FleetSnapshot(now_us, positions_enu, velocities_enu, euler_enu, rates_flu, origins_enu, home,
+                         target_euler_enu, target_thrust, target_position_enu, target_kind)
 
 
-Builder = Callable[["Vehicle", FleetSnapshot], Any]
+class TelemetrySource(Protocol):
+    """What the builders read of one vehicle besides the snapshot (a
+    :class:`~ftf_offboard.sim.vehicle.Vehicle`; a protocol so this module does not import it)."""
+
+    index: int
+    system_id: int
+    commander: Commander
+    home_geodetic: tuple[int, int, int]
+
+    def offboard_signal(self) -> bool: ...
+
+    def offboard_attitude_fresh(self) -> bool: ...
+
+    def landed_state(self) -> int: ...
+
+    def applied_thrust(self) -> float: ...
+
+
+Builder = Callable[[TelemetrySource, FleetSnapshot], Any]
 
 _INT16 = (-(2**15), 2**15 - 1)
 _UINT16 = (0, 2**16 - 1)
@@ -150,7 +213,7 @@ def _wire_int(value: float, bounds: tuple[int, int]) -> int:
     return min(max(round(value), bounds[0]), bounds[1])
 
 
-def heartbeat(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def heartbeat(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """HEARTBEAT: quadrotor, PX4, base_mode/custom_mode/system_status from the commander."""
     commander = vehicle.commander
     signal = vehicle.offboard_signal()
@@ -160,7 +223,7 @@ def heartbeat(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def sys_status(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def sys_status(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """SYS_STATUS with every simulated sensor present, enabled and healthy, and a full battery."""
     return mavlink.MAVLink_sys_status_message(
         SENSORS_PRESENT, SENSORS_PRESENT, SENSORS_PRESENT, 200, BATTERY_CELL_MV * BATTERY_CELLS,
@@ -168,7 +231,7 @@ def sys_status(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def attitude(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def attitude(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """ATTITUDE: NED/FRD Euler angles and body rates."""
     i = vehicle.index
     roll, pitch, yaw = snap.euler_ned[i]
@@ -176,7 +239,7 @@ def attitude(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     return mavlink.MAVLink_attitude_message(snap.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
-def attitude_quaternion(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def attitude_quaternion(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """ATTITUDE_QUATERNION: q (w, x, y, z) body FRD → NED."""
     i = vehicle.index
     w, x, y, z = snap.quaternion[i]
@@ -184,7 +247,7 @@ def attitude_quaternion(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     return mavlink.MAVLink_attitude_quaternion_message(snap.time_boot_ms, w, x, y, z, p, q, r, [0.0] * 4)
 
 
-def local_position_ned(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def local_position_ned(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """LOCAL_POSITION_NED about the vehicle's own origin (its start point, like PX4's EKF origin)."""
     i = vehicle.index
     x, y, z = snap.position_ned[i]
@@ -192,7 +255,7 @@ def local_position_ned(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     return mavlink.MAVLink_local_position_ned_message(snap.time_boot_ms, x, y, z, vx, vy, vz)
 
 
-def global_position_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def global_position_int(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """GLOBAL_POSITION_INT from the shared geodetic home."""
     i = vehicle.index
     vx, vy, vz = snap.velocity_ned[i]
@@ -204,7 +267,7 @@ def global_position_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def gps_raw_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def gps_raw_int(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """GPS_RAW_INT: a 3D fix with ten satellites at the true position."""
     i = vehicle.index
     vx, vy, _ = snap.velocity_ned[i]
@@ -217,7 +280,7 @@ def gps_raw_int(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def home_position(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def home_position(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """HOME_POSITION: the vehicle's start point (local origin), geodetic from the shared home."""
     lat_e7, lon_e7, alt_mm = vehicle.home_geodetic
     return mavlink.MAVLink_home_position_message(
@@ -225,12 +288,12 @@ def home_position(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def extended_sys_state(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def extended_sys_state(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """EXTENDED_SYS_STATE: multicopter, landed state from the land detector and the mode."""
     return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, vehicle.landed_state())
 
 
-def vfr_hud(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def vfr_hud(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """VFR_HUD: speeds, heading (deg), throttle (%), altitude AMSL and climb rate."""
     i = vehicle.index
     vx, vy, vz = snap.velocity_ned[i]
@@ -239,7 +302,7 @@ def vfr_hud(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     return mavlink.MAVLink_vfr_hud_message(speed, speed, snap.heading_cdeg[i] // 100, throttle, snap.alt_m[i], -vz)
 
 
-def battery_status(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def battery_status(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """BATTERY_STATUS: the always-full 4S battery."""
     cells = [BATTERY_CELL_MV] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
     return mavlink.MAVLink_battery_status_message(
@@ -248,7 +311,7 @@ def battery_status(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def attitude_target(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def attitude_target(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """ATTITUDE_TARGET: the attitude and thrust the attitude loop is flying to."""
     i = vehicle.index
     mask = _ATTITUDE_TARGET_ATTITUDE_IGNORED if snap.target_kind[i] == KIND_RATES else _ATTITUDE_TARGET_RATES_IGNORED
@@ -257,7 +320,7 @@ def attitude_target(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def position_target_local_ned(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def position_target_local_ned(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """POSITION_TARGET_LOCAL_NED: the position loop's target (all ignored when it is not used)."""
     i = vehicle.index
     nan = math.nan
@@ -272,7 +335,7 @@ def position_target_local_ned(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def altitude(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def altitude(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """ALTITUDE: AMSL, local (up) and relative to home, clearance above the vehicle's ground."""
     i = vehicle.index
     amsl = snap.alt_m[i]
@@ -282,12 +345,12 @@ def altitude(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
     )
 
 
-def system_time(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def system_time(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """SYSTEM_TIME: wall-clock UNIX time and simulated boot time."""
     return mavlink.MAVLink_system_time_message(int(time.time() * 1e6), snap.time_boot_ms)
 
 
-def autopilot_version(vehicle: Vehicle, snap: FleetSnapshot) -> Any:
+def autopilot_version(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:
     """AUTOPILOT_VERSION: PX4 v1.16.0, capabilities as PX4's, uid = system id."""
     return mavlink.MAVLink_autopilot_version_message(
         CAPABILITIES, PX4_FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, vehicle.system_id, [0] * 18

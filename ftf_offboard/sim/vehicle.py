@@ -32,6 +32,7 @@ from ftf_offboard.sim.firmware import KIND_ATTITUDE, KIND_POSITION, KIND_RATES
 from ftf_offboard.sim.navigator import OffboardSetpoint
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import BUILDERS, FleetSnapshot
+from ftf_offboard.sim.wire import telemetry_frames
 
 COMPONENT_ID = 1
 """The autopilot's component id (MAV_COMP_ID_AUTOPILOT1)."""
@@ -152,9 +153,7 @@ class Vehicle:
         for link in self.links:
             due = link.schedule.pop_due(now_us)
             if due:
-                snap = self._snapshot()
-                for msg_id in due:
-                    link.endpoint.send(BUILDERS[msg_id](self, snap))
+                link.endpoint.send_frames(telemetry_frames(self, self._snapshot(), due, link.endpoint))
 
     def _flush_statustext(self) -> None:
         lines, self.commander.messages = self.commander.messages, []

@@ -1,0 +1,117 @@
+"""Telemetry packed without message objects (:mod:`ftf_offboard.sim.wire`) is byte-for-byte what
+pymavlink packs from the builders' messages, and several frames share a datagram on the wire."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from ftf_offboard.frames import PX4_SITL_HOME
+from ftf_offboard.mavlink.codec import FramePacker, pack_wire_values, split_unsigned
+from ftf_offboard.mavlink.transport import MAX_DATAGRAM_BYTES, MavlinkEndpoint, new_codec
+from ftf_offboard.sim.clock import SimClock
+from ftf_offboard.sim.fleet import Fleet
+from ftf_offboard.sim.telemetry import BUILDERS, capture_snapshot
+from ftf_offboard.sim.vehicle import Vehicle
+from ftf_offboard.sim.wire import WIRE_BUILDERS
+
+
+def _snapshot(rng: np.random.Generator, n: int, odd: bool) -> Any:
+    def arr(scale: float) -> np.ndarray:
+        values = rng.normal(scale=scale, size=(n, 3))
+        if odd:
+            values[0, 0], values[-1, 1] = np.nan, np.inf
+        return values
+
+    return capture_snapshot(int(rng.integers(0, 2**31)), arr(50.0), arr(400.0), arr(2.0), arr(3.0),
+                            rng.normal(size=(n, 3)), PX4_SITL_HOME, arr(0.5), rng.uniform(-0.2, 1.2, n), arr(10.0),
+                            rng.integers(0, 3, n))
+
+
+@pytest.mark.parametrize("odd", [False, True], ids=["finite", "nan-and-inf"])
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_fast_frames_are_pymavlinks_frames(odd: bool) -> None:
+    rng = np.random.default_rng(7)
+    n = 5
+    fleet = Fleet(np.zeros((n, 3)), list(range(1, n + 1)), {}, SimClock(1000, 1.0))
+    for trial in range(20):
+        snap = _snapshot(rng, n, odd)
+        vehicles = [Vehicle(i, fleet, PX4_SITL_HOME, lambda: snap, lambda _: None) for i in range(n)]
+        for message_id, (packer, values) in WIRE_BUILDERS.items():
+            for vehicle in vehicles:
+                sequence = (trial * 7 + vehicle.index) % 256
+                message = BUILDERS[message_id](vehicle, snap)
+                expected = bytes(message.pack(mavlink.MAVLink(None, srcSystem=vehicle.system_id, srcComponent=1)
+                                              if sequence == 0 else _codec_at(vehicle.system_id, sequence)))
+                assert packer.pack(values(vehicle, snap), sequence, vehicle.system_id, 1) == expected
+
+
+def _codec_at(system_id: int, sequence: int) -> Any:
+    codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
+    codec.seq = sequence
+    return codec
+
+
+def test_frame_packer_matches_pack_wire_values_for_every_field_type() -> None:
+    rng = np.random.default_rng(3)
+    cases = {
+        mavlink.MAVLINK_MSG_ID_HEARTBEAT: lambda: (int(rng.integers(0, 2**32)), 2, 12, 81, 4, 3),
+        mavlink.MAVLINK_MSG_ID_STATUSTEXT: lambda: (6, b"Armed by external command", 0, 0),
+        mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: lambda: (
+            1234, *rng.normal(size=4), 0.0, 0.0, 0.0, 0.5, 1, 1, 7),
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS: lambda: (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0),
+    }
+    for message_id, make in cases.items():
+        packer = FramePacker(message_id)
+        for sequence in (0, 1, 255):
+            values = make()
+            assert packer.pack(values, sequence, 9, 1) == pack_wire_values(message_id, values, sequence, 9, 1)
+
+
+def test_split_unsigned_cuts_back_to_back_frames_and_refuses_anything_else() -> None:
+    codec = new_codec(3, 1)
+    frames = [bytes(codec.attitude_encode(k, 0.1, 0.2, 0.3, 0, 0, 0).pack(codec)) for k in range(3)]
+    assert split_unsigned(b"".join(frames)) == frames
+    assert split_unsigned(b"".join(frames)[:-1]) is None
+    assert split_unsigned(b"".join(frames) + b"\x00") is None
+    assert split_unsigned(b"\xfe" + frames[0][1:]) is None
+
+
+def test_frames_share_datagrams_and_arrive_in_order_with_counters() -> None:
+    async def run() -> None:
+        received: list[Any] = []
+        datagrams: list[int] = []
+        server = await MavlinkEndpoint.open(source_system=245, source_component=191,
+                                            on_message=lambda m, a: received.append(m), local=("127.0.0.1", 0))
+        original = server.datagram_received
+
+        def counting(data: bytes, addr: Any) -> None:
+            datagrams.append(len(data))
+            original(data, addr)
+
+        server.datagram_received = counting  # type: ignore[method-assign]
+        client = await MavlinkEndpoint.open(source_system=4, source_component=1, on_message=lambda m, a: None,
+                                            remote=server.local_address)
+        packer = FramePacker(mavlink.MAVLINK_MSG_ID_ATTITUDE)
+        frames = [client.pack_fast(packer, (k, 0.1 * k, 0.2, 0.3, 0.0, 0.0, 0.0)) for k in range(60)]
+        client.send_frames(frames)
+        for _ in range(200):
+            if len(received) == 60:
+                break
+            await asyncio.sleep(0.01)
+        assert [m.time_boot_ms for m in received] == list(range(60))
+        assert [m.get_seq() for m in received] == [k % 256 for k in range(60)]
+        assert 1 < len(datagrams) < 60 and max(datagrams) <= MAX_DATAGRAM_BYTES
+        assert client.counters.messages_sent == 60 and server.counters.messages_received == 60
+        bad = bytearray(frames[1])
+        bad[-1] ^= 0xFF
+        server.datagram_received(frames[0] + bytes(bad) + frames[2], ("127.0.0.1", 9))
+        assert len(received) == 62 and server.counters.bad_crc == 1
+        client.close()
+        server.close()
+
+    asyncio.run(run())
