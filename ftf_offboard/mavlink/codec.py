@@ -137,12 +137,9 @@ def _layout_for(message_id: int) -> _Layout | None:
     return layout
 
 
-def decode_unsigned(frame: bytes) -> Any | None:
-    """Decode one unsigned MAVLink 2 frame into pymavlink's message object.
-
-    Returns None — and the caller must fall back to pymavlink's parser — unless ``frame`` is
-    exactly one unsigned MAVLink 2 frame of a known message with a valid checksum.
-    """
+def valid_unsigned_id(frame: bytes) -> int | None:
+    """The message id of ``frame`` if it is exactly one unsigned MAVLink 2 frame of a message
+    the dialect defines, no longer than that message, with a valid checksum; else None."""
     size = len(frame)
     if size < _HEADER_LEN_V2 + _CHECKSUM_LEN or frame[0] != _MARKER_V2 or frame[2] != 0:
         return None
@@ -151,17 +148,36 @@ def decode_unsigned(frame: bytes) -> Any | None:
         return None
     message_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
     layout = _layout_for(message_id)
-    if layout is None:
+    if layout is None or payload_length > layout.unpacker.size:
         return None
     checksum = frame[-2] | (frame[-1] << 8)
     if frame_checksum(frame[:-_CHECKSUM_LEN], layout.crc_extra) != checksum:
         return None
-    payload = frame[_HEADER_LEN_V2 : _HEADER_LEN_V2 + payload_length]
-    full_size = layout.unpacker.size
-    if payload_length < full_size:
-        payload = payload + bytes(full_size - payload_length)
-    elif payload_length > full_size:
-        return None
+    return message_id
+
+
+def padded_payload(frame: bytes, size: int) -> bytes:
+    """The payload of a checked frame with MAVLink 2's trimmed trailing zeros put back, ``size`` bytes."""
+    payload = frame[_HEADER_LEN_V2 : _HEADER_LEN_V2 + frame[1]]
+    return payload + bytes(size - len(payload)) if len(payload) < size else payload
+
+
+def decode_unsigned(frame: bytes) -> Any | None:
+    """Decode one unsigned MAVLink 2 frame into pymavlink's message object.
+
+    Returns None — and the caller must fall back to pymavlink's parser — unless ``frame`` is
+    exactly one unsigned MAVLink 2 frame of a known message with a valid checksum.
+    """
+    message_id = valid_unsigned_id(frame)
+    return None if message_id is None else decode_valid_unsigned(frame, message_id)
+
+
+def decode_valid_unsigned(frame: bytes, message_id: int) -> Any:
+    """The message object of a frame :func:`valid_unsigned_id` accepted as ``message_id``."""
+    layout = _LAYOUTS[message_id]
+    payload_length = frame[1]
+    checksum = frame[-2] | (frame[-1] << 8)
+    payload = padded_payload(frame, layout.unpacker.size)
     attributes = layout.template.copy()
     attributes.update(zip(layout.declared_names, layout.to_arguments(layout.unpacker.unpack(payload))))
     for name in layout.text_names:
@@ -225,6 +241,48 @@ def pack_wire_values(message_id: int, wire_values: Sequence[Any], sequence: int,
         _MARKER_V2, end, 0, 0, sequence, source_system, source_component, message_id & 0xFFFF, message_id >> 16
     ) + payload[:end]
     return body + frame_checksum(body, layout.crc_extra).to_bytes(2, "little")
+
+
+class FramePacker:
+    """Packs one message type's unsigned MAVLink 2 frames from payload values in wire order:
+    header and payload in one ``struct`` call, one CRC call. Byte-identical to
+    :func:`pack_wire_values` and so to pymavlink (tested); the telemetry hot path."""
+
+    def __init__(self, message_id: int) -> None:
+        layout = _required_layout(message_id)
+        self.message_id = message_id
+        self._struct = struct.Struct(_HEADER.format + layout.unpacker.format.lstrip("<"))
+        self._payload_size = layout.unpacker.size
+        self._full_size = _HEADER_LEN_V2 + layout.unpacker.size
+        self._crc_extra = bytes((layout.crc_extra,))
+        self._id_low, self._id_high = message_id & 0xFFFF, message_id >> 16
+
+    def pack(self, wire_values: Sequence[Any], sequence: int, source_system: int, source_component: int) -> bytes:
+        """One frame (MAVLink 2 trims the payload's trailing zero bytes, keeping at least one)."""
+        body = self._struct.pack(_MARKER_V2, self._payload_size, 0, 0, sequence, source_system, source_component,
+                                 self._id_low, self._id_high, *wire_values)
+        end = max(len(body.rstrip(b"\x00")), _HEADER_LEN_V2 + 1)
+        if end != self._full_size:
+            trimmed = bytearray(body[:end])
+            trimmed[1] = end - _HEADER_LEN_V2
+            body = bytes(trimmed)
+        return body + _mcrf4xx(body[1:] + self._crc_extra, 0xFFFF).to_bytes(2, "little")
+
+
+def split_unsigned(datagram: bytes) -> list[bytes] | None:
+    """The frames of a datagram made only of whole unsigned MAVLink 2 frames (PX4 packs several
+    per datagram), or None for anything else (the caller falls back to pymavlink's parser)."""
+    frames: list[bytes] = []
+    start, size = 0, len(datagram)
+    while start < size:
+        if size - start < _HEADER_LEN_V2 + _CHECKSUM_LEN or datagram[start] != _MARKER_V2 or datagram[start + 2]:
+            return None
+        end = start + _HEADER_LEN_V2 + datagram[start + 1] + _CHECKSUM_LEN
+        if end > size:
+            return None
+        frames.append(datagram[start:end])
+        start = end
+    return frames
 
 
 def message_from_wire_values(message_id: int, wire_values: Sequence[Any]) -> Any:

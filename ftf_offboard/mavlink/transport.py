@@ -21,14 +21,22 @@ import asyncio
 import logging
 import socket
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.errors import UsageError
-from ftf_offboard.mavlink.codec import decode_unsigned, message_from_wire_values, pack_unsigned, pack_wire_values
+from ftf_offboard.mavlink.codec import (
+    FramePacker,
+    decode_valid_unsigned,
+    message_from_wire_values,
+    pack_unsigned,
+    pack_wire_values,
+    split_unsigned,
+    valid_unsigned_id,
+)
 
 log = logging.getLogger(__name__)
 
@@ -36,9 +44,16 @@ Address = tuple[str, int]
 MessageHandler = Callable[[Any, Address], None]
 FrameHandler = Callable[[bytes, bool], None]
 """Called with each raw frame and True for incoming, False for outgoing (for .tlog writers)."""
+RawHandler = Callable[[bytes, int, Address], None]
+"""Called instead of the message handler with a checked unsigned frame, its message id and the
+sender, for the ids the endpoint was given (:meth:`MavlinkEndpoint.take_raw`)."""
 
 SIGNING_EPOCH_UNIX_S = 1_420_070_400
 """MAVLink 2 signing timestamps count 10 µs units from 2015-01-01T00:00:00Z."""
+
+MAX_DATAGRAM_BYTES = 1400
+"""Largest datagram :meth:`MavlinkEndpoint.send_frames` builds from several frames (below an
+Ethernet MTU, as PX4 fills its network buffer)."""
 
 _PEER_LIMIT = 64
 """Most peers one endpoint remembers; the oldest is forgotten first (bounds memory under spoofing)."""
@@ -127,6 +142,8 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.peers: dict[Address, float] = {}
         self._on_message = on_message
         self._on_frame = on_frame
+        self._raw_ids: frozenset[int] = frozenset()
+        self._on_raw: RawHandler | None = None
         self._transport: asyncio.DatagramTransport | None = None
         self._closed = asyncio.get_running_loop().create_future()
 
@@ -196,19 +213,15 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: Address) -> None:
         """Parse one datagram on its own and deliver its valid messages.
 
-        Without signing, the common case (one valid unsigned frame) takes the fast codec;
-        everything else goes through pymavlink's robust parser, which classifies it.
+        Without signing, the common cases (one valid unsigned frame, or several back to back)
+        take the fast codec; everything else goes through pymavlink's robust parser, which
+        classifies it.
         """
         counters = self.counters
         counters.datagrams_received += 1
         if not self._signing:
-            message = decode_unsigned(data)
-            if message is not None:
-                counters.messages_received += 1
-                if self._on_frame is not None:
-                    self._on_frame(data, True)
-                self._deliver(message, addr)
-                self._remember_peer(addr)
+            frames = split_unsigned(data)
+            if frames is not None and self._deliver_unsigned(frames, addr):
                 return
         codec = self.codec
         codec.buf = bytearray()
@@ -239,6 +252,34 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             self._deliver(message, addr)
         if delivered:
             self._remember_peer(addr)
+
+    def take_raw(self, message_ids: Collection[int], handler: RawHandler) -> None:
+        """From now on hand unsigned frames of ``message_ids`` to ``handler`` as checked bytes
+        instead of building message objects (the supervisor's hot receive path)."""
+        self._raw_ids = frozenset(message_ids)
+        self._on_raw = handler
+
+    def _deliver_unsigned(self, frames: list[bytes], addr: Address) -> bool:
+        """Deliver a datagram's unsigned frames if every one is valid (False: none delivered)."""
+        ids = [valid_unsigned_id(frame) for frame in frames]
+        if None in ids:
+            return False
+        self.counters.messages_received += len(frames)
+        raw_ids, on_frame = self._raw_ids, self._on_frame
+        for frame, message_id in zip(frames, ids):
+            if on_frame is not None:
+                on_frame(frame, True)
+            if message_id in raw_ids:
+                try:
+                    self._on_raw(frame, message_id, addr)  # type: ignore[misc]
+                except Exception as error:  # noqa: BLE001
+                    self.counters.handler_errors += 1
+                    log.warning("message %d from %s:%d: handler failed: %s: %s", message_id, addr[0], addr[1],
+                                type(error).__name__, error)
+            else:
+                self._deliver(decode_valid_unsigned(frame, message_id), addr)  # type: ignore[arg-type]
+        self._remember_peer(addr)
+        return True
 
     def _deliver(self, message: Any, addr: Address) -> None:
         """Hand one message to the handler; a handler that raises is counted and logged in one
@@ -278,6 +319,56 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         codec.seq = (codec.seq + 1) % 256
         return frame
 
+    @property
+    def signing(self) -> bool:
+        """True when this endpoint signs what it sends (and requires signatures)."""
+        return self._signing
+
+    def pack_fast(self, packer: FramePacker, wire_values: Sequence[Any]) -> bytes:
+        """Like :meth:`pack_wire_values` with a prepared :class:`~ftf_offboard.mavlink.codec.FramePacker`."""
+        codec = self.codec
+        if self._signing:
+            frame = bytes(message_from_wire_values(packer.message_id, wire_values).pack(codec))
+        else:
+            frame = packer.pack(wire_values, codec.seq, codec.srcSystem, codec.srcComponent)
+        codec.seq = (codec.seq + 1) % 256
+        return frame
+
+    def send_frames(self, frames: Sequence[bytes], addr: Address | None = None) -> None:
+        """Send packed frames like :meth:`send_frame`, several per datagram (up to
+        :data:`MAX_DATAGRAM_BYTES`), in order."""
+        transport = self._transport
+        if transport is None or transport.is_closing() or not frames:
+            return
+        targets = self._targets(addr)
+        if not targets:
+            return
+        datagram: list[bytes] = []
+        size = 0
+        for frame in frames:
+            if size + len(frame) > MAX_DATAGRAM_BYTES and datagram:
+                joined = b"".join(datagram)
+                for target in targets:
+                    transport.sendto(joined, target)
+                datagram, size = [], 0
+            datagram.append(frame)
+            size += len(frame)
+        joined = b"".join(datagram)
+        for target in targets:
+            transport.sendto(joined, target)
+        self.counters.messages_sent += len(frames)
+        if self._on_frame is not None:
+            for frame in frames:
+                self._on_frame(frame, False)
+
+    def _targets(self, addr: Address | None) -> list[Address]:
+        if addr is not None:
+            return [addr]
+        targets = list(self.peers)
+        if self.remote is not None and self.remote not in self.peers:
+            targets.append(self.remote)
+        return targets
+
     def send(self, message: Any, addr: Address | None = None) -> None:
         """Send ``message`` to ``addr``, or to the fixed remote and every peer heard from."""
         self.send_frame(self.pack(message), addr)
@@ -287,12 +378,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         transport = self._transport
         if transport is None or transport.is_closing():
             return
-        if addr is not None:
-            targets: list[Address] = [addr]
-        else:
-            targets = list(self.peers)
-            if self.remote is not None and self.remote not in self.peers:
-                targets.append(self.remote)
+        targets = self._targets(addr)
         for target in targets:
             transport.sendto(frame, target)
         if targets:
