@@ -37,7 +37,7 @@ from ftf_offboard.supervisor.autopilot import MAV_CMD_SET_MESSAGE_INTERVAL, Comm
 from ftf_offboard.supervisor.link_quality import VehicleSequences
 from ftf_offboard.supervisor.logs import TlogWriter
 from ftf_offboard.supervisor.serial_link import SerialEndpoint
-from ftf_offboard.supervisor.state import FleetState
+from ftf_offboard.supervisor.state import RAW_MESSAGE_IDS, FleetState
 
 SUPERVISOR_SYSTEM_ID = 245
 """Our MAVLink system id: MAVSDK's ground-station default, never a vehicle's."""
@@ -88,7 +88,10 @@ class _Route:
 class Links:
     """Open with :meth:`open`; then :meth:`send_*` by vehicle index; :meth:`close` at the end."""
 
-    def __init__(self) -> None:
+    def __init__(self, raw_receive: bool = True) -> None:
+        self.raw_receive = raw_receive
+        """UDP telemetry of :data:`~ftf_offboard.supervisor.state.RAW_MESSAGE_IDS` is read
+        straight from its bytes (False: every frame becomes a message object, the reference)."""
         self._routes: list[_Route] = []
         self._by_endpoint_sysid: dict[tuple[int, int], int] = {}
         self.endpoints: list[Endpoint] = []
@@ -98,12 +101,12 @@ class Links:
 
     @classmethod
     async def open(cls, vehicles: Sequence[VehicleConfig], state: FleetState,
-                   tlogs: dict[str, TlogWriter] | None = None) -> Links:
+                   tlogs: dict[str, TlogWriter] | None = None, *, raw_receive: bool = True) -> Links:
         """Open one endpoint per distinct connection of ``vehicles`` and route into ``state``.
 
         Raises UsageError naming the vehicle and URL when a socket or device cannot be opened.
         """
-        links = cls()
+        links = cls(raw_receive)
         links._state = state
         links._names = [v.name for v in vehicles]
         by_connection: dict[ConnectionSpec, Endpoint] = {}
@@ -147,33 +150,25 @@ class Links:
         local = spec.address if spec.scheme == "udpin" else None
         remote = spec.address if spec.scheme == "udpout" else None
         try:
-            return await MavlinkEndpoint.open(source_system=SUPERVISOR_SYSTEM_ID,
-                                              source_component=SUPERVISOR_COMPONENT_ID,
-                                              on_message=on_message, local=local, remote=remote,
-                                              signing_key=vehicle.signing_key)
+            endpoint = await MavlinkEndpoint.open(source_system=SUPERVISOR_SYSTEM_ID,
+                                                  source_component=SUPERVISOR_COMPONENT_ID,
+                                                  on_message=on_message, local=local, remote=remote,
+                                                  signing_key=vehicle.signing_key)
         except UsageError as error:
             raise UsageError(f"vehicle {vehicle.name!r}: url {vehicle.url!r}: {error}") from None
+        if self.raw_receive:
+            endpoint.take_raw(RAW_MESSAGE_IDS, lambda frame, message_id, address: self._deliver_frame(
+                endpoint_index, frame, message_id, address))
+        return endpoint
 
     def _deliver(self, endpoint_index: int, message: Any, address: Address) -> None:
         """Route one incoming message by its source system id."""
-        vehicle = self._by_endpoint_sysid.get((endpoint_index, message.get_srcSystem()))
+        component = message.get_srcComponent()
+        vehicle = self._accept(endpoint_index, message.get_srcSystem(), component, message.get_msgId(),
+                               message.get_seq(), address)
         if vehicle is None:
-            self.unrouted += 1
             return
         route = self._routes[vehicle]
-        if route.source is None:
-            if message.get_msgId() != _MSG_HEARTBEAT or message.get_srcComponent() != route.component_id:
-                route.before_heartbeat += 1
-                return
-            route.source = route.address = address
-        elif address != route.source:
-            route.spoofed += 1
-            if route.spoofed == 1 and self._state is not None:
-                self._state.events[vehicle].notes.append(
-                    f"frames with its system id {route.system_id} from {address[0]}:{address[1]}, not its "
-                    f"address {route.source[0]}:{route.source[1]}: dropped and counted (links.spoofed in run.json)")
-            return
-        route.sequences.observe(message.get_srcComponent(), message.get_seq())
         if not route.signing and _carries_signature(message):
             route.signed_unverified += 1
             if route.signed_unverified == 1 and self._state is not None:
@@ -183,7 +178,42 @@ class Links:
         if route.tlog is not None:
             route.tlog.write(bytes(message.get_msgbuf()))
         assert self._state is not None
-        self._state.handle(vehicle, message, message.get_srcComponent())
+        self._state.handle(vehicle, message, component)
+
+    def _deliver_frame(self, endpoint_index: int, frame: bytes, message_id: int, address: Address) -> None:
+        """:meth:`_deliver` for a checked unsigned frame of the streamed telemetry, from its bytes."""
+        component = frame[6]
+        vehicle = self._accept(endpoint_index, frame[5], component, message_id, frame[4], address)
+        if vehicle is None:
+            return
+        route = self._routes[vehicle]
+        if route.tlog is not None:
+            route.tlog.write(frame)
+        assert self._state is not None
+        self._state.handle_frame(vehicle, frame, message_id, component)
+
+    def _accept(self, endpoint_index: int, system_id: int, component: int, message_id: int, sequence: int,
+                address: Address) -> int | None:
+        """The vehicle a frame is from, or None (counted) when it is unrouted, early or spoofed."""
+        vehicle = self._by_endpoint_sysid.get((endpoint_index, system_id))
+        if vehicle is None:
+            self.unrouted += 1
+            return None
+        route = self._routes[vehicle]
+        if route.source is None:
+            if message_id != _MSG_HEARTBEAT or component != route.component_id:
+                route.before_heartbeat += 1
+                return None
+            route.source = route.address = address
+        elif address != route.source:
+            route.spoofed += 1
+            if route.spoofed == 1 and self._state is not None:
+                self._state.events[vehicle].notes.append(
+                    f"frames with its system id {route.system_id} from {address[0]}:{address[1]}, not its "
+                    f"address {route.source[0]}:{route.source[1]}: dropped and counted (links.spoofed in run.json)")
+            return None
+        route.sequences.observe(component, sequence)
+        return vehicle
 
     def sequences(self) -> list[VehicleSequences]:
         """Per vehicle, its frames received and lost (from their sequence numbers)."""

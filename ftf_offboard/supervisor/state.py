@@ -21,13 +21,16 @@ vehicle that keeps sending such samples goes stale and leaves the formation (``l
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ftf_offboard import frames
 from ftf_offboard.frames import GeodeticOrigin
+from ftf_offboard.mavlink.codec import padded_payload
 from ftf_offboard.supervisor.autopilot import Autopilot, VehicleMode
 from ftf_offboard.supervisor.clock import Clock
 
@@ -40,7 +43,33 @@ MSG_COMMAND_ACK = 77
 MSG_EXTENDED_SYS_STATE = 245
 MSG_STATUSTEXT = 253
 
+MSG_ATTITUDE_QUATERNION = 31
+MSG_GPS_RAW_INT = 24
+MSG_VFR_HUD = 74
+MSG_ATTITUDE_TARGET = 83
+MSG_POSITION_TARGET_LOCAL_NED = 85
+MSG_ALTITUDE = 141
+MSG_SYS_STATUS = 1
+MSG_SYSTEM_TIME = 2
+MSG_BATTERY_STATUS = 147
+MSG_HOME_POSITION = 242
+
 MAV_LANDED_STATE_ON_GROUND = 1
+
+_RAW_UNPACKERS: dict[int, struct.Struct] = {
+    MSG_ATTITUDE: struct.Struct("<Iffffff"),
+    MSG_LOCAL_POSITION_NED: struct.Struct("<Iffffff"),
+    MSG_HEARTBEAT: struct.Struct("<IBBBBB"),
+    MSG_GLOBAL_POSITION_INT: struct.Struct("<IiiiihhhH"),
+    MSG_EXTENDED_SYS_STATE: struct.Struct("<BB"),
+}
+"""Payload layouts (pymavlink's wire order) of the messages :meth:`FleetState.handle_frame` reads."""
+RAW_MESSAGE_IDS = frozenset(_RAW_UNPACKERS) | {
+    MSG_ATTITUDE_QUATERNION, MSG_GPS_RAW_INT, MSG_VFR_HUD, MSG_ATTITUDE_TARGET, MSG_POSITION_TARGET_LOCAL_NED,
+    MSG_ALTITUDE, MSG_SYS_STATUS, MSG_SYSTEM_TIME, MSG_BATTERY_STATUS, MSG_HOME_POSITION,
+}
+"""The streamed telemetry the links hand over as bytes: the five read above and PX4's other
+periodic streams, which are only counted (every other message is decoded into an object)."""
 
 _MS_PER_S = 1000.0
 _DEGE7_PER_DEG = 1e7
@@ -142,78 +171,102 @@ class FleetState:
     def handle(self, vehicle: int, message: object, component: int) -> None:
         """Fold one message from ``vehicle`` (component ``component``) into the cache."""
         self.messages[vehicle] += 1
-        message_id = message.get_msgId()  # type: ignore[attr-defined]
+        m: Any = message
+        message_id = m.get_msgId()
         if message_id == MSG_ATTITUDE:
-            m = message
-            roll, pitch, yaw = m.roll, m.pitch, m.yaw  # type: ignore[attr-defined]
-            p, q, r = m.rollspeed, m.pitchspeed, m.yawspeed  # type: ignore[attr-defined]
-            time_s = m.time_boot_ms / _MS_PER_S  # type: ignore[attr-defined]
-            previous_s = self.attitude_time_s[vehicle]
-            # One chain of comparisons is the fast path (NaN fails every one of them); the
-            # reason is worked out only for a sample that is refused.
-            if not (-_A <= roll <= _A and -_A <= pitch <= _A and -_A <= yaw <= _A
-                    and -_W <= p <= _W and -_W <= q <= _W and -_W <= r <= _W
-                    and previous_s <= time_s <= previous_s + MAX_TIME_JUMP_S):
-                reason = (_all_finite_within((roll, pitch, yaw), MAX_ANGLE_RAD)
-                          or _all_finite_within((p, q, r), MAX_RATE_RADPS)
-                          or self._time_problem(previous_s, time_s))
-                if reason is not None:  # None: the first sample (no previous time)
-                    self._reject(vehicle, reason, "ATTITUDE")
-                    return
-            self.euler_ned[vehicle] = (roll, pitch, yaw)
-            self.rates_frd[vehicle] = (p, q, r)
-            self.attitude_time_s[vehicle] = time_s
-            self._sampled(vehicle)
+            self._attitude(vehicle, m.time_boot_ms, m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
         elif message_id == MSG_LOCAL_POSITION_NED:
-            m = message
-            x, y, z = m.x, m.y, m.z  # type: ignore[attr-defined]
-            vx, vy, vz = m.vx, m.vy, m.vz  # type: ignore[attr-defined]
-            time_s = m.time_boot_ms / _MS_PER_S  # type: ignore[attr-defined]
-            previous_s = self.position_time_s[vehicle]
-            reason = None
-            if not (-_P <= x <= _P and -_P <= y <= _P and -_P <= z <= _P
-                    and -_V <= vx <= _V and -_V <= vy <= _V and -_V <= vz <= _V
-                    and previous_s <= time_s <= previous_s + MAX_TIME_JUMP_S):
-                reason = (_all_finite_within((x, y, z), MAX_POSITION_M)
-                          or _all_finite_within((vx, vy, vz), MAX_PLAUSIBLE_SPEED_MPS)
-                          or self._time_problem(previous_s, time_s))  # None: the first sample
-            elif previous_s > -math.inf:
-                last_x, last_y, last_z = self._last_position[vehicle]
-                step = math.sqrt((x - last_x) ** 2 + (y - last_y) ** 2 + (z - last_z) ** 2)
-                if step > POSITION_JUMP_SLACK_M + MAX_PLAUSIBLE_SPEED_MPS * (time_s - previous_s):
-                    reason = "position_jump"
-            if reason is not None:
-                self._reject(vehicle, reason, "LOCAL_POSITION_NED")
-                return
-            self._last_position[vehicle] = (x, y, z)
-            self.position_ned[vehicle] = (x, y, z)
-            self.velocity_ned[vehicle] = (vx, vy, vz)
-            self.position_time_s[vehicle] = time_s
-            self._sampled(vehicle)
+            self._local_position(vehicle, m.time_boot_ms, m.x, m.y, m.z, m.vx, m.vy, m.vz)
         elif message_id == MSG_HEARTBEAT:
-            if component == 1:
-                m = message
-                self.modes[vehicle] = self.autopilots[vehicle].decode(
-                    m.base_mode, m.custom_mode)  # type: ignore[attr-defined]
-                self.heartbeats[vehicle] += 1
+            self._heartbeat(vehicle, component, m.base_mode, m.custom_mode)
         elif message_id == MSG_GLOBAL_POSITION_INT:
-            m = message
-            if abs(m.lat) > 90 * _DEGE7_PER_DEG or abs(m.lon) > 180 * _DEGE7_PER_DEG:  # type: ignore[attr-defined]
-                self._reject(vehicle, "out_of_range", "GLOBAL_POSITION_INT")
-                return
-            self.global_position[vehicle] = (m.lat / _DEGE7_PER_DEG, m.lon / _DEGE7_PER_DEG,  # type: ignore[attr-defined]
-                                             m.alt / _MM_PER_M)  # type: ignore[attr-defined]
-            self._measure_origin(vehicle)
+            self._global_position(vehicle, m.lat, m.lon, m.alt)
         elif message_id == MSG_EXTENDED_SYS_STATE:
-            self.landed_state[vehicle] = message.landed_state  # type: ignore[attr-defined]
+            self.landed_state[vehicle] = m.landed_state
         elif message_id == MSG_COMMAND_ACK:
-            self.events[vehicle].acks[message.command] = message.result  # type: ignore[attr-defined]
+            self.events[vehicle].acks[m.command] = m.result
         elif message_id == MSG_STATUSTEXT:
-            self.events[vehicle].texts.append(str(message.text))  # type: ignore[attr-defined]
+            self.events[vehicle].texts.append(str(m.text))
         elif message_id == MSG_PARAM_VALUE:
-            m = message
-            name = str(m.param_id).rstrip("\x00")  # type: ignore[attr-defined]
-            self.events[vehicle].parameters[name] = (float(m.param_value), int(m.param_type))  # type: ignore[attr-defined]
+            name = str(m.param_id).rstrip("\x00")
+            self.events[vehicle].parameters[name] = (float(m.param_value), int(m.param_type))
+
+    def handle_frame(self, vehicle: int, frame: bytes, message_id: int, component: int) -> None:
+        """:meth:`handle` for a checked unsigned frame of one of :data:`RAW_MESSAGE_IDS`, read
+        straight from its bytes (no message object): the same cache updates, the same rejections."""
+        self.messages[vehicle] += 1
+        unpacker = _RAW_UNPACKERS.get(message_id)
+        if unpacker is None:
+            return
+        values = unpacker.unpack(padded_payload(frame, unpacker.size))
+        if message_id == MSG_ATTITUDE:
+            self._attitude(vehicle, *values)
+        elif message_id == MSG_LOCAL_POSITION_NED:
+            self._local_position(vehicle, *values)
+        elif message_id == MSG_HEARTBEAT:
+            custom_mode, _, _, base_mode, _, _ = values
+            self._heartbeat(vehicle, component, base_mode, custom_mode)
+        elif message_id == MSG_GLOBAL_POSITION_INT:
+            self._global_position(vehicle, values[1], values[2], values[3])
+        elif message_id == MSG_EXTENDED_SYS_STATE:
+            self.landed_state[vehicle] = values[1]
+
+    def _attitude(self, vehicle: int, time_boot_ms: int, roll: float, pitch: float, yaw: float, p: float, q: float,
+                  r: float) -> None:
+        time_s = time_boot_ms / _MS_PER_S
+        previous_s = self.attitude_time_s[vehicle]
+        # One chain of comparisons is the fast path (NaN fails every one of them); the
+        # reason is worked out only for a sample that is refused.
+        if not (-_A <= roll <= _A and -_A <= pitch <= _A and -_A <= yaw <= _A
+                and -_W <= p <= _W and -_W <= q <= _W and -_W <= r <= _W
+                and previous_s <= time_s <= previous_s + MAX_TIME_JUMP_S):
+            reason = (_all_finite_within((roll, pitch, yaw), MAX_ANGLE_RAD)
+                      or _all_finite_within((p, q, r), MAX_RATE_RADPS)
+                      or self._time_problem(previous_s, time_s))
+            if reason is not None:  # None: the first sample (no previous time)
+                self._reject(vehicle, reason, "ATTITUDE")
+                return
+        self.euler_ned[vehicle] = (roll, pitch, yaw)
+        self.rates_frd[vehicle] = (p, q, r)
+        self.attitude_time_s[vehicle] = time_s
+        self._sampled(vehicle)
+
+    def _local_position(self, vehicle: int, time_boot_ms: int, x: float, y: float, z: float, vx: float, vy: float,
+                        vz: float) -> None:
+        time_s = time_boot_ms / _MS_PER_S
+        previous_s = self.position_time_s[vehicle]
+        reason = None
+        if not (-_P <= x <= _P and -_P <= y <= _P and -_P <= z <= _P
+                and -_V <= vx <= _V and -_V <= vy <= _V and -_V <= vz <= _V
+                and previous_s <= time_s <= previous_s + MAX_TIME_JUMP_S):
+            reason = (_all_finite_within((x, y, z), MAX_POSITION_M)
+                      or _all_finite_within((vx, vy, vz), MAX_PLAUSIBLE_SPEED_MPS)
+                      or self._time_problem(previous_s, time_s))  # None: the first sample
+        elif previous_s > -math.inf:
+            last_x, last_y, last_z = self._last_position[vehicle]
+            step = math.sqrt((x - last_x) ** 2 + (y - last_y) ** 2 + (z - last_z) ** 2)
+            if step > POSITION_JUMP_SLACK_M + MAX_PLAUSIBLE_SPEED_MPS * (time_s - previous_s):
+                reason = "position_jump"
+        if reason is not None:
+            self._reject(vehicle, reason, "LOCAL_POSITION_NED")
+            return
+        self._last_position[vehicle] = (x, y, z)
+        self.position_ned[vehicle] = (x, y, z)
+        self.velocity_ned[vehicle] = (vx, vy, vz)
+        self.position_time_s[vehicle] = time_s
+        self._sampled(vehicle)
+
+    def _heartbeat(self, vehicle: int, component: int, base_mode: int, custom_mode: int) -> None:
+        if component == 1:
+            self.modes[vehicle] = self.autopilots[vehicle].decode(base_mode, custom_mode)
+            self.heartbeats[vehicle] += 1
+
+    def _global_position(self, vehicle: int, lat_e7: int, lon_e7: int, alt_mm: int) -> None:
+        if abs(lat_e7) > 90 * _DEGE7_PER_DEG or abs(lon_e7) > 180 * _DEGE7_PER_DEG:
+            self._reject(vehicle, "out_of_range", "GLOBAL_POSITION_INT")
+            return
+        self.global_position[vehicle] = (lat_e7 / _DEGE7_PER_DEG, lon_e7 / _DEGE7_PER_DEG, alt_mm / _MM_PER_M)
+        self._measure_origin(vehicle)
 
     @staticmethod
     def _time_problem(previous_s: float, time_s: float) -> str | None:
