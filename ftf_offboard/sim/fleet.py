@@ -160,8 +160,9 @@ class Fleet:
         self._outer_us = MICROSECONDS_PER_SECOND // OUTER_RATE_HZ
         if self._outer_us % clock.step_us:
             raise ValueError(f"physics step {clock.step_us} µs must divide the outer period {self._outer_us} µs")
+        self._refresh_fleet_params()
         for i in range(n):
-            self.refresh_params(i)
+            self._refresh_disturbance(i)
 
     @property
     def n(self) -> int:
@@ -170,6 +171,12 @@ class Fleet:
 
     def refresh_params(self, vehicle: int) -> None:
         """Re-read vehicle ``vehicle``'s parameters into the arrays the loops use."""
+        self._refresh_fleet_params()
+        self._refresh_disturbance(vehicle)
+
+    def _refresh_fleet_params(self) -> None:
+        """Every vehicle's per-vehicle parameter arrays, rebuilt from the tables (O(n): once at
+        start, then once per PARAM_SET)."""
         params = self.params
         self._hover = np.array([p["MPC_THR_HOVER"] for p in params])
         self._land_trigger_s = np.array([p["LNDMC_TRIG_TIME"] for p in params])
@@ -182,7 +189,9 @@ class Fleet:
         )
         self.attitude_loop.set_gains([attitude_loop_gains(p) for p in params])
         self.px4_loop.set_gains([px4_inner_gains(p) for p in params])
-        table = params[vehicle]
+
+    def _refresh_disturbance(self, vehicle: int) -> None:
+        table = self.params[vehicle]
         self.dynamics.set_disturbance_amplitudes(vehicle, [table[name] for name in DISTURBANCE_AMPLITUDE_PARAMS])
 
     def streaming(self) -> np.ndarray:

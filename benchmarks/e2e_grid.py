@@ -1,0 +1,166 @@
+"""End to end in lockstep: an n-vehicle grid formation (ring graph, one pin, one shared port)
+flown by ``ftf-offboard fly --clock vehicle`` on ``ftf-offboard sim --lockstep``, timed.
+
+Two processes on one machine, as a CI job would run them: the simulator (``--single-target-port``:
+every vehicle sends to the supervisor's one ``udpin`` port, as PX4 instances beyond 10 do) and
+the supervisor. Real-time factor = vehicle seconds flown (the last ``time_s`` of
+``controller.csv``, from arming to landed) / wall seconds of the ``fly`` process. The baseline,
+measured in the same process, is one pymavlink decode of a LOCAL_POSITION_NED frame (as in
+``benchmarks/supervisor.py``): the table prints the wall time in those units too.
+
+Run: ``PYTHONPATH=. python3 benchmarks/e2e_grid.py [--count 100] [--columns 10] [--duration 20]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from ftf_offboard.ports import free_udp_port_block  # noqa: E402
+
+SPACING_M = 3.0
+
+
+def baseline_decode_s(repeats: int = 20000) -> float:
+    """Cost of one pymavlink parse of one LOCAL_POSITION_NED frame, seconds."""
+    codec = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = bytes(codec.local_position_ned_encode(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(codec))
+    parser = mavlink2.MAVLink(None)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        parser.parse_buffer(frame)
+    return (time.perf_counter() - start) / repeats
+
+
+def write_config(directory: Path, port: int, count: int, columns: int, duration_s: float, inner_loop: str) -> Path:
+    """The grid's flight config: every vehicle on ``udpin://127.0.0.1:port``, told apart by system id."""
+    vehicles = "\n".join(f'[[vehicles]]\nname = "v{i + 1}"\nurl = "udpin://127.0.0.1:{port}"\nsystem_id = {i + 1}\n'
+                         for i in range(count))
+    gains = ('kp = 2.0\nkd = 2.0\n\n[control.inner_loop]\npreset = "px4"\n' if inner_loop == "px4"
+             else 'kp = 3.5\nkd = 4.5\n\n[control.inner_loop]\npreset = "ideal"\n')
+    extent = SPACING_M * max(columns, math.ceil(count / columns)) + 20.0
+    config = directory / "grid.toml"
+    config.write_text(f"""[mission]
+takeoff_altitude_m = 1.0
+duration_s = {duration_s}
+
+[origin]
+lat_deg = 47.397742
+lon_deg = 8.545594
+alt_m = 488.0
+
+{vehicles}
+[formation]
+shape = "grid"
+spacing_m = {SPACING_M}
+columns = {columns}
+
+[formation.graph]
+topology = "ring"
+pins = {{ v1 = 1.0 }}
+
+[leader]
+kind = "hold"
+position = [0.0, 0.0, 3.0]
+
+[control]
+scheme = "fixed_time"
+rate_hz = 50.0
+
+[control.gains]
+{gains}
+[safety]
+geofence_min_m = [{-extent}, {-extent}, -1.0]
+geofence_max_m = [{extent}, {extent}, 15.0]
+min_altitude_m = 0.3
+max_tilt_deg = 60.0
+max_speed_mps = 12.0
+
+[failsafe]
+telemetry_timeout_s = 0.5
+on_disconnect = "land"
+""")
+    return config
+
+
+def initial_positions(count: int, columns: int) -> str:
+    """The vehicles start on the grid's own points (row-major), on the ground."""
+    return ";".join(f"{SPACING_M * (i % columns)},{SPACING_M * (i // columns)},0" for i in range(count))
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a running process has used so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> tuple[float, float, float, float, int]:
+    """(vehicle seconds flown, wall seconds of ``fly``, CPU seconds of the simulator and of
+    ``fly`` meanwhile, fly's exit code)."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    with tempfile.TemporaryDirectory(prefix="ftf-e2e-grid-") as tmp:
+        directory = Path(tmp)
+        port = free_udp_port_block(1)
+        bind = free_udp_port_block(count, avoid=[port])
+        config = write_config(directory, port, count, columns, duration_s, inner_loop)
+        sim = subprocess.Popen(
+            [sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", str(count), "--target-base-port", str(port),
+             "--single-target-port", "--bind-base-port", str(bind), "--lockstep", "--speed", "4",
+             f"--initial-positions={initial_positions(count, columns)}", "--inner-loop", inner_loop],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            ready = sim.stdout.readline()  # type: ignore[union-attr]
+            if not ready.startswith("ready:"):
+                raise RuntimeError(f"simulator did not start: {ready} {sim.stderr.read()}")  # type: ignore[union-attr]
+            run_dir = directory / "run"
+            sim_cpu = _cpu_s(sim.pid)
+            fly_cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
+            start = time.perf_counter()
+            flight = subprocess.run([sys.executable, "-m", "ftf_offboard.cli", "fly", str(config), "--clock", "vehicle",
+                                     "--out", str(run_dir), "--quiet"], env=env, capture_output=True, text=True,
+                                    timeout=1800)
+            wall_s = time.perf_counter() - start
+            sim_cpu = _cpu_s(sim.pid) - sim_cpu
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            fly_cpu_s = after.ru_utime + after.ru_stime - fly_cpu.ru_utime - fly_cpu.ru_stime
+        finally:
+            sim.terminate()
+            sim.wait(30)
+        if flight.returncode != 0:
+            print(flight.stderr[-2000:], file=sys.stderr)
+        with (run_dir / "controller.csv").open() as handle:
+            times = [float(row["time_s"]) for row in csv.DictReader(handle)]
+        flown_s = max(times) - min(times) if times else 0.0
+    return flown_s, wall_s, sim_cpu, fly_cpu_s, flight.returncode
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=100)
+    parser.add_argument("--columns", type=int, default=10)
+    parser.add_argument("--duration", type=float, default=20.0, help="mission duration_s (formation phase)")
+    parser.add_argument("--inner-loop", choices=("px4", "paper"), default="px4")
+    args = parser.parse_args()
+    baseline = baseline_decode_s()
+    print(f"baseline: one pymavlink decode of LOCAL_POSITION_NED = {baseline * 1e6:.2f} µs")
+    flown_s, wall_s, sim_cpu_s, fly_cpu_s, code = fly(args.count, args.columns, args.duration, args.inner_loop)
+    print(f"{'vehicles':>8} {'inner loop':>10} {'vehicle s (csv)':>16} {'wall s':>8} {'real-time factor':>17} "
+          f"{'sim CPU s':>10} {'fly CPU s':>10} {'wall per vehicle s (× baseline)':>32} {'fly exit':>8}")
+    print(f"{args.count:>8} {args.inner_loop:>10} {flown_s:>16.1f} {wall_s:>8.1f} {flown_s / wall_s:>17.2f} "
+          f"{sim_cpu_s:>10.1f} {fly_cpu_s:>10.1f} {wall_s / flown_s / baseline:>32.0f} {code:>8}")
+
+
+if __name__ == "__main__":
+    main()
