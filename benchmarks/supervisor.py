@@ -2,8 +2,12 @@
 
 A tick is what the supervisor does per control period for n vehicles:
 
-- decode: each vehicle's LOCAL_POSITION_NED and ATTITUDE frames through the real receive path
-  (``MavlinkEndpoint.datagram_received`` → routing by system id → ``FleetState.handle``);
+- decode: each vehicle's telemetry of one period — LOCAL_POSITION_NED, ATTITUDE,
+  ATTITUDE_QUATERNION and GLOBAL_POSITION_INT in one datagram, as the built-in simulator and PX4
+  pack them — through the real receive path (``MavlinkEndpoint.datagram_received`` → routing
+  by system id → the state), once read straight from the bytes (``Links`` default,
+  ``FleetState.handle_frame``) and once through pymavlink message objects (``raw_receive=False``,
+  ``FleetState.handle``: the path before), in the same process;
 - law: ``compute_setpoints`` ((10) on the Section 4 path graph extended to n, limits, (23),
   frames) on the whole fleet at once;
 - encode + send: one SET_ATTITUDE_TARGET per vehicle packed and sent with ``sendto`` to a real
@@ -14,7 +18,7 @@ Every frame in and out is also written to its vehicle's ``.tlog``, as in a fligh
 
 The kernel-to-asyncio receive cost is measured separately in the same process (datagrams
 blasted at a real endpoint, time until the event loop has delivered them all) and added per
-datagram for the capacity estimate: the largest n whose p99 tick, plus receiving its 2n
+datagram for the capacity estimate: the largest n whose p99 tick, plus receiving its n
 datagrams, fits in half of the 20 ms period (the other half left for the event loop, logs and
 the operating system).
 
@@ -48,10 +52,10 @@ from ftf_offboard.supervisor.clock import WallClock  # noqa: E402
 from ftf_offboard.supervisor.controller import Formation, Limits, compute_setpoints  # noqa: E402
 from ftf_offboard.supervisor.links import Links  # noqa: E402
 from ftf_offboard.supervisor.logs import RunLogs  # noqa: E402
-from ftf_offboard.supervisor.state import FleetState  # noqa: E402
+from ftf_offboard.supervisor.state import RAW_MESSAGE_IDS, FleetState  # noqa: E402
 from ftf_offboard.trajectories import paper_leader  # noqa: E402
 
-SIZES = (3, 10, 100, 1000)
+SIZES = (3, 10, 100, 400, 1000)
 TICKS = 200
 RATE_HZ = 50.0
 BUDGET_FRACTION = 0.5
@@ -78,14 +82,19 @@ def _vehicle_configs(n: int) -> list[VehicleConfig]:
 
 
 def _telemetry_frames(n: int, time_ms: int, rng: np.random.Generator) -> list[bytes]:
-    """Each vehicle's LOCAL_POSITION_NED and ATTITUDE at ``time_ms``, packed as that vehicle."""
-    frames: list[bytes] = []
+    """Each vehicle's telemetry of one 20 ms period at ``time_ms``, packed as that vehicle, one
+    datagram per vehicle: LOCAL_POSITION_NED, ATTITUDE, ATTITUDE_QUATERNION, GLOBAL_POSITION_INT."""
+    datagrams: list[bytes] = []
     for i in range(n):
         codec = mavlink2.MAVLink(None, srcSystem=_system_id(i), srcComponent=1)
         x, y, z, vx, vy, vz = rng.normal(size=6)
-        frames.append(bytes(codec.local_position_ned_encode(time_ms, x, y, z, vx, vy, vz).pack(codec)))
-        frames.append(bytes(codec.attitude_encode(time_ms, *rng.normal(scale=0.1, size=3), 0.0, 0.0, 0.0).pack(codec)))
-    return frames
+        roll, pitch, yaw = rng.normal(scale=0.1, size=3)
+        frames = [codec.local_position_ned_encode(time_ms, x, y, z, vx, vy, vz),
+                  codec.attitude_encode(time_ms, roll, pitch, yaw, 0.0, 0.0, 0.0),
+                  codec.attitude_quaternion_encode(time_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4),
+                  codec.global_position_int_encode(time_ms, 473977420, 85455940, 489000, 1000, 0, 0, 0, 0)]
+        datagrams.append(b"".join(bytes(frame.pack(codec)) for frame in frames))
+    return datagrams
 
 
 def _heartbeats(n: int) -> list[bytes]:
@@ -118,7 +127,7 @@ def baseline_decode_s(repeats: int = 20000) -> float:
     return float(np.median(samples))
 
 
-async def tick_costs(n: int) -> dict[str, np.ndarray]:
+async def tick_costs(n: int, raw_receive: bool = True) -> dict[str, np.ndarray]:
     """Per-tick seconds of decode, law, encode+send and the CSV row over :data:`TICKS` ticks for
     ``n`` vehicles, with every frame also written to its vehicle's .tlog (as in a flight)."""
     rng = np.random.default_rng(n)
@@ -130,7 +139,7 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
     state = FleetState([Px4Autopilot() for _ in range(n)], clock, None, [v.origin_enu_m for v in vehicles])
     log_dir = Path(tempfile.mkdtemp(prefix="ftf-bench-"))
     logs = RunLogs(log_dir, [v.name for v in vehicles])
-    links = await Links.open(vehicles, state, logs.tlogs)
+    links = await Links.open(vehicles, state, logs.tlogs, raw_receive=raw_receive)
     identities = [(v.name, v.system_id, "commanded") for v in vehicles]
     statuses = [("OFFBOARD", 1, 0.0)] * n
     sink_address = sink.getsockname()
@@ -150,7 +159,7 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
         frames = batches[k % len(batches)]
         t0 = time.perf_counter()
         for j, frame in enumerate(frames):
-            endpoint_of[j // 2].datagram_received(frame, sink_address)
+            endpoint_of[j].datagram_received(frame, sink_address)
         t1 = time.perf_counter()
         setpoints = compute_setpoints(state.positions_enu(), state.velocities_enu(), formation,
                                       leader.sample(k / RATE_HZ), yaw, limits)
@@ -184,16 +193,13 @@ async def tick_costs(n: int) -> dict[str, np.ndarray]:
 
 
 async def receive_cost_s(datagrams: int = 20000) -> float:
-    """Wall seconds per datagram for asyncio to receive and deliver a blast of telemetry."""
-    received = 0
-
-    def count(message: object, address: object) -> None:
-        nonlocal received
-        received += 1
-
-    endpoint = await MavlinkEndpoint.open(source_system=245, source_component=191, on_message=count,
+    """Wall seconds per datagram (one vehicle's period of telemetry, 4 frames) for asyncio to
+    receive it and the endpoint to check and hand over its frames as bytes."""
+    endpoint = await MavlinkEndpoint.open(source_system=245, source_component=191, on_message=lambda m, a: None,
                                           local=("127.0.0.1", 0))
-    frames = _telemetry_frames(1, 20, np.random.default_rng(0))
+    endpoint.take_raw(RAW_MESSAGE_IDS, lambda frame, message_id, address: None)
+    counters = endpoint.counters
+    frames = _telemetry_frames(2, 20, np.random.default_rng(0))
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     address = endpoint.local_address
     start = time.perf_counter()
@@ -203,12 +209,12 @@ async def receive_cost_s(datagrams: int = 20000) -> float:
             sender.sendto(frames[sent % 2], address)
             sent += 1
         deadline = time.perf_counter() + 1.0
-        while received < sent and time.perf_counter() < deadline:
+        while counters.datagrams_received < sent and time.perf_counter() < deadline:
             await asyncio.sleep(0)
     elapsed = time.perf_counter() - start
     endpoint.close()
     sender.close()
-    return elapsed / max(received, 1)
+    return elapsed / max(counters.datagrams_received, 1)
 
 
 def main() -> None:
@@ -224,9 +230,12 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     ticks: dict[int, np.ndarray] = {}
+    decode_ratios: dict[int, float] = {}
     for n in SIZES:
+        reference = asyncio.run(tick_costs(n, raw_receive=False))["decode"]
         costs = asyncio.run(tick_costs(n))
         ticks[n] = costs["tick"]
+        decode_ratios[n] = float(np.percentile(reference, 50) / np.percentile(costs["decode"], 50))
         p = {name: np.percentile(values, [50, 99]) * 1e3 for name, values in costs.items()}
         tick_p99 = p["tick"][1] / 1e3
         print(f"{n:>5} | {p['decode'][0]:8.3f}/{p['decode'][1]:<9.3f} | {p['law'][0]:7.3f}/{p['law'][1]:<8.3f} | "
@@ -234,12 +243,15 @@ def main() -> None:
               f"{p['tick'][0]:7.3f}/{p['tick'][1]:<8.3f} | "
               f"{tick_p99 / n * 1e6:9.1f} µs | {tick_p99 / baseline:12.0f}×")
     print()
+    print("decode from bytes against decode through message objects (p50 ratio): "
+          + ", ".join(f"n={n}: {ratio:.2f}×" for n, ratio in decode_ratios.items()))
+    print()
     for label, q in (("p50", 50), ("p99", 99)):
         small, large = (float(np.percentile(ticks[k], q)) for k in (SIZES[0], SIZES[-1]))
         slope = (large - small) / (SIZES[-1] - SIZES[0])
-        per_vehicle = slope + 2 * receive
+        per_vehicle = slope + receive
         capacity = max(0, int((BUDGET_FRACTION * period - small) / per_vehicle))
-        print(f"capacity at {RATE_HZ:g} Hz from the {label} tick: {slope * 1e6:.1f} µs per vehicle + 2 datagrams × "
+        print(f"capacity at {RATE_HZ:g} Hz from the {label} tick: {slope * 1e6:.1f} µs per vehicle + 1 datagram × "
               f"{receive * 1e6:.1f} µs received = {per_vehicle * 1e6:.1f} µs ({per_vehicle / baseline:.1f}× baseline); "
               f"{BUDGET_FRACTION:.0%} of {period * 1e3:g} ms holds about {capacity} vehicles in one process")
     print("(system ids cap one connection at 254 vehicles; more share several ports. On a loaded machine the p99 "

@@ -20,6 +20,19 @@ from ftf_offboard.ports import LOOPBACK, free_tcp_port, free_udp_port_block
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_sim_kernel() -> None:
+    """Compile the simulator's physics kernel once before any test (numba caches it on disk):
+    on a fresh checkout the first compile takes seconds, which would otherwise land inside the
+    first test that starts a simulator (and its start-up timeouts); later processes load it."""
+    import numpy as np
+
+    from ftf_offboard.sim.clock import SimClock
+    from ftf_offboard.sim.fleet import Fleet
+
+    Fleet(np.zeros((1, 3)), [1], {}, SimClock(1000, 1.0))
+
 @pytest.fixture
 def udp_ports() -> "type[free_udp_port_block]":
     """:func:`ftf_offboard.ports.free_udp_port_block`, as a fixture."""

@@ -163,6 +163,8 @@ class Fleet:
         self._refresh_fleet_params()
         for i in range(n):
             self._refresh_disturbance(i)
+        if self.compiled and inner_loop == INNER_LOOP_PX4:
+            px4_kernel.advance_px4(self, 0)  # compiled (or loaded from numba's cache) now, before any socket opens
 
     @property
     def n(self) -> int:
