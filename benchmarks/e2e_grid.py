@@ -129,7 +129,7 @@ def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> tuple[f
             fly_cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
             start = time.perf_counter()
             flight = subprocess.run([sys.executable, "-m", "ftf_offboard.cli", "fly", str(config), "--clock", "vehicle",
-                                     "--out", str(run_dir), "--quiet"], env=env, capture_output=True, text=True,
+                                     "--out", str(run_dir), "--quiet"], env=env, capture_output=True, text=True, check=False,
                                     timeout=1800)
             wall_s = time.perf_counter() - start
             sim_cpu = _cpu_s(sim.pid) - sim_cpu

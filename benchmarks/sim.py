@@ -10,7 +10,9 @@ to back through ``Swarm.advance`` without waiting. Real-time factor = simulated 
 faster than real time); CPU per vehicle = process CPU seconds per simulated second / n.
 
 Each figure is also printed as a ratio to a baseline measured in the same process (one pymavlink
-pack of one ATTITUDE message), so runs on different or loaded machines can be compared.
+pack of one ATTITUDE message), so runs on different or loaded machines can be compared; flying
+fleets are also run with the physics stepped by the numpy reference instead of the compiled
+kernel (:mod:`ftf_offboard.sim.px4_kernel`), in the same process.
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/sim.py``.
 """
 
@@ -42,12 +44,14 @@ def baseline_pack_us(repeats: int = 20000) -> float:
     return (time.perf_counter() - start) / repeats * 1e6
 
 
-async def measure(count: int, seconds: float, flying: bool) -> tuple[float, float, int]:
-    """(real-time factor, CPU s per simulated s, messages sent) for ``count`` vehicles."""
+async def measure(count: int, seconds: float, flying: bool, compiled: bool = True) -> tuple[float, float, int]:
+    """(real-time factor, CPU s per simulated s, messages sent) for ``count`` vehicles;
+    ``compiled=False`` steps the physics with the numpy reference instead of the kernel."""
     base = free_udp_port_block(2 * count)
     options = SwarmOptions(count=count, target_base_port=base, bind_base_port=base + count,
                            params={"MIS_TAKEOFF_ALT": 1.0})
     swarm = Swarm(options)
+    swarm.fleet.compiled = compiled and swarm.fleet.compiled
     await swarm.start(run_clock=False)
     try:
         if flying:
@@ -71,15 +75,16 @@ async def main() -> None:
     baseline = baseline_pack_us()
     print(f"baseline: pymavlink pack of one ATTITUDE = {baseline:.2f} µs")
     print(f"{'state':>6} {'vehicles':>8} {'real-time factor':>17} {'CPU/vehicle (ms per sim s)':>27} "
-          f"{'msgs/sim s':>11} {'CPU per sim s (× baseline)':>27}")
+          f"{'msgs/sim s':>11} {'CPU per sim s (× baseline)':>27} {'numpy physics: real-time factor':>32}")
     for flying in (True, False):
         for count in FLEET_SIZES:
             seconds = SIMULATED_SECONDS[count]
             factor, cpu_per_s, sent = await measure(count, seconds, flying)
             per_vehicle_ms = cpu_per_s / count * 1000.0
             ratio = cpu_per_s * 1e6 / baseline
+            reference = f"{(await measure(count, seconds, flying, compiled=False))[0]:.2f}" if flying else "-"
             print(f"{'flying' if flying else 'idle':>6} {count:>8} {factor:>17.2f} {per_vehicle_ms:>27.1f} "
-                  f"{sent / seconds:>11.0f} {ratio:>27.0f}")
+                  f"{sent / seconds:>11.0f} {ratio:>27.0f} {reference:>32}")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ftf_offboard.mavlink.codec import FramePacker
 from ftf_offboard.mavlink.transport import MavlinkEndpoint
-from ftf_offboard.sim.telemetry import _INT16, _INT32, BUILDERS, FleetSnapshot, TelemetrySource, _wire_int
+from ftf_offboard.sim.telemetry import (
+    _INT16,
+    _INT32,
+    BUILDERS,
+    FleetSnapshot,
+    TelemetrySource,
+    _wire_int,
+)
 
 WireValues = Callable[[TelemetrySource, FleetSnapshot], Sequence[Any]]
 

@@ -12,7 +12,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ftf_offboard.frames import PX4_SITL_HOME
 from ftf_offboard.mavlink.codec import FramePacker, pack_wire_values, split_unsigned
-from ftf_offboard.mavlink.transport import MAX_DATAGRAM_BYTES, MavlinkEndpoint, new_codec
+from ftf_offboard.mavlink.transport import (
+    MAX_DATAGRAM_BYTES,
+    MavlinkEndpoint,
+    new_codec,
+)
 from ftf_offboard.sim.clock import SimClock
 from ftf_offboard.sim.fleet import Fleet
 from ftf_offboard.sim.telemetry import BUILDERS, capture_snapshot
@@ -40,7 +44,7 @@ def test_fast_frames_are_pymavlinks_frames(odd: bool) -> None:
     fleet = Fleet(np.zeros((n, 3)), list(range(1, n + 1)), {}, SimClock(1000, 1.0))
     for trial in range(20):
         snap = _snapshot(rng, n, odd)
-        vehicles = [Vehicle(i, fleet, PX4_SITL_HOME, lambda: snap, lambda _: None) for i in range(n)]
+        vehicles = [Vehicle(i, fleet, PX4_SITL_HOME, lambda snap=snap: snap, lambda _: None) for i in range(n)]
         for message_id, (packer, values) in WIRE_BUILDERS.items():
             for vehicle in vehicles:
                 sequence = (trial * 7 + vehicle.index) % 256
