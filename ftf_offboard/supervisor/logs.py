@@ -88,11 +88,25 @@ NUMERIC_COLUMNS = CSV_COLUMNS[5:-3]
 _NUMBER_FORMAT = ",".join(["%.6g"] * len(NUMERIC_COLUMNS))
 
 
+_ROW_FORMAT = "%s,%s,%s," + _NUMBER_FORMAT + ",%s,%s,%.3f\n"
+
+
+def format_tick(time_s: float, phase: str, vehicles: list[tuple[str, int, str]], numbers: np.ndarray,
+                status: list[tuple[str, int, float]]) -> str:
+    """One tick's rows as text, all in one printf (numbers to 6 significant digits): each row is
+    ``time, phase, name, system id, role, numbers…, mode, armed, link age``."""
+    head = f"{time_s:.4f},{phase},".replace("%", "%%")
+    values: list[object] = []
+    for (name, system_id, role), row, (mode, armed, age) in zip(vehicles, numbers.tolist(), status):
+        values += (name, system_id, role, *row, mode, armed, age)
+    return ((head + _ROW_FORMAT) * len(vehicles)) % tuple(values)
+
+
 class ControllerCsv:
     """``controller.csv``: the controller's internals, one row per vehicle per tick.
 
-    A row is formatted with one printf per vehicle (numbers to 6 significant digits), about
-    4× cheaper than formatting every field on its own.
+    A tick's rows are formatted as one block (:func:`format_tick`, one printf for all of them),
+    about 1.6× cheaper than one printf per row and 6× cheaper than formatting every field on its own.
     """
 
     def __init__(self, path: Path) -> None:
@@ -110,10 +124,7 @@ class ControllerCsv:
             numbers: ``(rows, len(NUMERIC_COLUMNS))`` in :data:`NUMERIC_COLUMNS` order (nan: none).
             status: per row (mode label, armed 0/1, link age s).
         """
-        head = f"{time_s:.4f},{phase},"
-        lines = [f"{head}{name},{system_id},{role},{_NUMBER_FORMAT % tuple(row)},{mode},{armed},{age:.3f}\n"
-                 for (name, system_id, role), row, (mode, armed, age) in zip(vehicles, numbers.tolist(), status)]
-        self._file.write("".join(lines))
+        self._file.write(format_tick(time_s, phase, vehicles, numbers, status))
         self._flusher.maybe_flush()
 
     def close(self) -> None:

@@ -4,9 +4,11 @@ at every phase change."""
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from e2e_flights import write_config
 
@@ -72,3 +74,20 @@ def test_run_json_is_written_while_the_flight_is_still_connecting(children, tmp_
     final = json.loads((run / "run.json").read_text())
     assert final["in_progress"] is False
     assert not (run / "run.json.partial").exists()
+
+
+def test_a_ticks_rows_formatted_as_one_block_equal_one_printf_per_row() -> None:
+    from ftf_offboard.supervisor.logs import NUMERIC_COLUMNS, format_tick
+
+    number_format = ",".join(["%.6g"] * len(NUMERIC_COLUMNS))
+    rng = np.random.default_rng(5)
+    numbers = rng.normal(scale=1e3, size=(6, len(NUMERIC_COLUMNS)))
+    numbers[0, :4] = (np.nan, np.inf, -np.inf, -0.0)
+    numbers[1, :3] = (1e-300, 1e300, 123456789.0)
+    vehicles = [(f"uav{i}", i + 1, "commanded" if i else "lost") for i in range(6)]
+    status = [("OFFBOARD", i % 2, 0.0004 * i) if i != 2 else ("100%", True, math.inf) for i in range(6)]
+    expected = "".join(f"12.3457,formation,{name},{system_id},{role},{number_format % tuple(row)},{mode},{armed},"
+                       f"{age:.3f}\n"
+                       for (name, system_id, role), row, (mode, armed, age) in zip(vehicles, numbers.tolist(), status))
+    assert format_tick(12.34567, "formation", vehicles, numbers, status) == expected
+    assert format_tick(1.0, "p%s", [], numbers[:0], []) == ""
