@@ -117,7 +117,7 @@ def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> tuple[f
         config = write_config(directory, port, count, columns, duration_s, inner_loop)
         sim = subprocess.Popen(
             [sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", str(count), "--target-base-port", str(port),
-             "--single-target-port", "--bind-base-port", str(bind), "--lockstep", "--speed", "4",
+             "--single-target-port", "--bind-base-port", str(bind), "--lockstep", "--speed", "4", "--pack-datagrams",
              f"--initial-positions={initial_positions(count, columns)}", "--inner-loop", inner_loop],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:

@@ -62,7 +62,7 @@ def baseline_bytes() -> float:
 async def _swarm(count: int, fly: bool) -> Swarm:
     base = free_udp_port_block(2 * count)
     swarm = Swarm(SwarmOptions(count=count, target_base_port=base, bind_base_port=base + count,
-                               params={"MIS_TAKEOFF_ALT": 1.0}))
+                               params={"MIS_TAKEOFF_ALT": 1.0}, pack_datagrams=True))
     await swarm.start(run_clock=False)
     if fly:
         for commander in swarm.fleet.commanders:

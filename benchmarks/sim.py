@@ -49,7 +49,7 @@ async def measure(count: int, seconds: float, flying: bool, compiled: bool = Tru
     ``compiled=False`` steps the physics with the numpy reference instead of the kernel."""
     base = free_udp_port_block(2 * count)
     options = SwarmOptions(count=count, target_base_port=base, bind_base_port=base + count,
-                           params={"MIS_TAKEOFF_ALT": 1.0})
+                           params={"MIS_TAKEOFF_ALT": 1.0}, pack_datagrams=True)
     swarm = Swarm(options)
     swarm.fleet.compiled = compiled and swarm.fleet.compiled
     await swarm.start(run_clock=False)

@@ -52,6 +52,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimator-error", choices=ESTIMATOR_ERRORS, default="none",
                         help="none: telemetry reports the true state (default); sih: with the position and "
                              "velocity error of PX4's EKF2 on SIH, as measured")
+    parser.add_argument("--pack-datagrams", action="store_true",
+                        help="send each link's due telemetry as one datagram of several frames, as PX4 does "
+                             "(default: one frame per datagram)")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="set a parameter on every vehicle (repeatable)")
 
@@ -113,7 +116,7 @@ def options_from_args(args: argparse.Namespace) -> SwarmOptions:
         speed=args.speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
         physics_rate_hz=args.physics_rate, disturbances=not args.no_disturbances,
         signing_key=_signing_key(args.signing_key), params=_params(args.param), inner_loop=args.inner_loop,
-        estimator_error=args.estimator_error,
+        estimator_error=args.estimator_error, pack_datagrams=args.pack_datagrams,
     )
     options.validated()
     return options

@@ -82,6 +82,9 @@ class SwarmOptions:
         estimator_error: ``"none"`` (telemetry reports the true state) or ``"sih"`` (EKF2's
             error on SIH added to the reported positions and velocities,
             :mod:`ftf_offboard.sim.estimator`).
+        pack_datagrams: send each link's due telemetry as one datagram of several frames, as PX4
+            does (fewer ``sendto`` calls and datagrams to receive); default one frame per
+            datagram, so a lossy link loses frames one by one.
     """
 
     count: int = 1
@@ -103,6 +106,7 @@ class SwarmOptions:
     params: Mapping[str, float] = field(default_factory=dict)
     inner_loop: str = INNER_LOOP_PX4
     estimator_error: str = "none"
+    pack_datagrams: bool = False
 
     def validated(self) -> tuple[np.ndarray, dict[str, float]]:
         """Check every option; returns the initial positions ``(count, 3)`` and the parameter
@@ -225,7 +229,7 @@ class Swarm:
             remote=remote, signing_key=self.options.signing_key,
         )
         self._endpoints.append(endpoint)
-        link = Link(endpoint, StreamSchedule(rates, self.clock.now_us))
+        link = Link(endpoint, StreamSchedule(rates, self.clock.now_us), self.options.pack_datagrams)
         holder.append(link)
         vehicle.links.append(link)
 

@@ -81,6 +81,8 @@ class Link:
 
     endpoint: MavlinkEndpoint
     schedule: StreamSchedule
+    pack_datagrams: bool = False
+    """Send a batch of due telemetry as one datagram (several frames), as PX4 does."""
 
 
 def _finite_int(value: float) -> int | None:
@@ -153,7 +155,12 @@ class Vehicle:
         for link in self.links:
             due = link.schedule.pop_due(now_us)
             if due:
-                link.endpoint.send_frames(telemetry_frames(self, self._snapshot(), due, link.endpoint))
+                frames = telemetry_frames(self, self._snapshot(), due, link.endpoint)
+                if link.pack_datagrams:
+                    link.endpoint.send_frames(frames)
+                else:
+                    for frame in frames:
+                        link.endpoint.send_frame(frame)
 
     def _flush_statustext(self) -> None:
         lines, self.commander.messages = self.commander.messages, []

@@ -119,3 +119,37 @@ def test_frames_share_datagrams_and_arrive_in_order_with_counters() -> None:
         server.close()
 
     asyncio.run(run())
+
+
+@pytest.mark.parametrize("pack", [False, True], ids=["one-frame-per-datagram", "packed"])
+def test_swarm_packs_a_periods_telemetry_into_one_datagram_only_when_asked(pack: bool) -> None:
+    import socket
+
+    from ftf_offboard.ports import free_udp_port_block
+    from ftf_offboard.sim import Swarm, SwarmOptions
+
+    async def run() -> list[list[bytes]]:
+        base = free_udp_port_block(2)
+        listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        listener.bind(("127.0.0.1", base))
+        listener.setblocking(False)
+        swarm = Swarm(SwarmOptions(count=1, target_base_port=base, bind_base_port=base + 1, pack_datagrams=pack))
+        await swarm.start(run_clock=False)
+        swarm.advance(0.2)
+        await swarm.stop()
+        datagrams = []
+        while True:
+            try:
+                datagrams.append(listener.recv(65536))
+            except BlockingIOError:
+                break
+        listener.close()
+        return [split_unsigned(d) for d in datagrams]  # type: ignore[misc]
+
+    datagrams = asyncio.run(run())
+    assert datagrams and all(frames is not None for frames in datagrams)
+    sizes = [len(frames) for frames in datagrams]
+    assert (max(sizes) > 1) == pack
+    codec = new_codec(245, 190)
+    kinds = {codec.parse_buffer(frame)[0].get_type() for frames in datagrams for frame in frames}
+    assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"} <= kinds
