@@ -62,6 +62,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimator-error", choices=ESTIMATOR_ERRORS, default="none",
                         help="none: telemetry reports the true state (default); sih: with the position and "
                              "velocity error of PX4's EKF2 on SIH, as measured")
+    parser.add_argument("--pack-datagrams", action="store_true",
+                        help="send each link's due telemetry as one datagram of several frames, as PX4 does "
+                             "(default: one frame per datagram)")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="set a parameter on every vehicle (repeatable)")
 
@@ -124,7 +127,7 @@ def options_from_args(args: argparse.Namespace) -> SwarmOptions:
         physics_rate_hz=args.physics_rate, disturbances=not args.no_disturbances,
         signing_key=_signing_key(args.signing_key), params=_params(args.param), inner_loop=args.inner_loop,
         estimator_error=args.estimator_error, autopilot=args.autopilot, tcp_base_port=args.tcp_base_port,
-        tcp_port_step=args.tcp_port_step,
+        tcp_port_step=args.tcp_port_step, pack_datagrams=args.pack_datagrams,
     )
     options.validated()
     return options

@@ -39,6 +39,7 @@ from ftf_offboard.sim.ardupilot_inner import DRAG_PER_S, ArduCopterInnerLoop, co
 from ftf_offboard.sim.params import DISTURBANCE_AMPLITUDE_PARAMS, ParameterTable
 from ftf_offboard.sim.personality import AUTOPILOT_PX4, build_vehicles
 from ftf_offboard.sim.physics import FleetDynamics, thrust_force
+from ftf_offboard.sim import px4_kernel
 from ftf_offboard.sim.px4_inner import Px4InnerGains, Px4InnerLoop
 from ftf_offboard.sim.sih import AirframeArrays, SihAirframe, motor_forces
 
@@ -128,6 +129,8 @@ class Fleet:
         landed: ``(n,)`` land detector output.
         last_setpoint_s: ``(n,)`` simulated time of each vehicle's last offboard setpoint (−inf: never).
         thrust_command: ``(n,)`` normalized thrust the controllers ask for (before the motors).
+        compiled: the ``px4`` physics steps run in :mod:`~ftf_offboard.sim.px4_kernel`'s compiled
+            kernel (default: when numba is installed) rather than step by step in numpy.
     """
 
     def __init__(
@@ -139,11 +142,13 @@ class Fleet:
         model: QuadrotorParams | None = None,
         inner_loop: str = INNER_LOOP_PX4,
         autopilot: str = AUTOPILOT_PX4,
+        compiled: bool | None = None,
     ) -> None:
         if inner_loop not in INNER_LOOPS:
             raise ValueError(f"inner loop must be one of {INNER_LOOPS}, got {inner_loop!r}")
         n = len(initial_positions_enu)
         self.inner_loop = inner_loop
+        self.compiled = px4_kernel.AVAILABLE if compiled is None else compiled and px4_kernel.AVAILABLE
         self.clock = clock
         self.model = model or QuadrotorParams()
         self.dynamics = FleetDynamics(initial_positions_enu, self.model)
@@ -164,8 +169,11 @@ class Fleet:
         self._outer_us = MICROSECONDS_PER_SECOND // OUTER_RATE_HZ
         if self._outer_us % clock.step_us:
             raise ValueError(f"physics step {clock.step_us} µs must divide the outer period {self._outer_us} µs")
+        self._refresh_fleet_params()
         for i in range(n):
-            self.refresh_params(i)
+            self._refresh_disturbance(i)
+        if self.compiled and inner_loop == INNER_LOOP_PX4:
+            px4_kernel.advance_px4(self, 0)  # compiled (or loaded from numba's cache) now, before any socket opens
 
     @property
     def n(self) -> int:
@@ -174,6 +182,12 @@ class Fleet:
 
     def refresh_params(self, vehicle: int) -> None:
         """Re-read vehicle ``vehicle``'s parameters into the arrays the loops use."""
+        self._refresh_fleet_params()
+        self._refresh_disturbance(vehicle)
+
+    def _refresh_fleet_params(self) -> None:
+        """Every vehicle's per-vehicle parameter arrays, rebuilt from the tables (O(n): once at
+        start, then once per PARAM_SET)."""
         params = self.params
         self._hover = np.array([p["MPC_THR_HOVER"] for p in params])
         self._land_trigger_s = np.array([p["LNDMC_TRIG_TIME"] for p in params])
@@ -186,7 +200,9 @@ class Fleet:
         )
         self.attitude_loop.set_gains([attitude_loop_gains(p) for p in params])
         self.px4_loop.set_gains([px4_inner_gains(p) for p in params])
-        table = params[vehicle]
+
+    def _refresh_disturbance(self, vehicle: int) -> None:
+        table = self.params[vehicle]
         self.dynamics.set_disturbance_amplitudes(vehicle, [table[name] for name in DISTURBANCE_AMPLITUDE_PARAMS])
 
     def streaming(self) -> np.ndarray:
@@ -204,6 +220,10 @@ class Fleet:
             next_outer = (clock.now_us // self._outer_us + 1) * self._outer_us
             steps = (min(next_outer, until_us) - clock.now_us) // step_us
             if self._all_at_rest():
+                clock.now_us += steps * step_us
+                continue
+            if self.compiled and self.inner_loop == INNER_LOOP_PX4:
+                px4_kernel.advance_px4(self, steps)
                 clock.now_us += steps * step_us
                 continue
             for _ in range(steps):

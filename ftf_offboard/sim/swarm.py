@@ -97,6 +97,9 @@ class SwarmOptions:
         estimator_error: ``"none"`` (telemetry reports the true state) or ``"sih"`` (EKF2's
             error on SIH added to the reported positions and velocities,
             :mod:`ftf_offboard.sim.estimator`).
+        pack_datagrams: send each link's due telemetry as one datagram of several frames, as PX4
+            does (fewer ``sendto`` calls and datagrams to receive); default one frame per
+            datagram, so a lossy link loses frames one by one.
     """
 
     count: int = 1
@@ -121,6 +124,7 @@ class SwarmOptions:
     autopilot: str = AUTOPILOT_PX4
     tcp_base_port: int | None = None
     tcp_port_step: int = 10
+    pack_datagrams: bool = False
 
     @property
     def resolved_inner_loop(self) -> str:
@@ -267,7 +271,7 @@ class Swarm:
             remote=remote, signing_key=self.options.signing_key,
         )
         self._endpoints.append(endpoint)
-        link = Link(endpoint, StreamSchedule(rates, self.clock.now_us))
+        link = Link(endpoint, StreamSchedule(rates, self.clock.now_us), self.options.pack_datagrams)
         holder.append(link)
         vehicle.links.append(link)
 

@@ -34,6 +34,7 @@ from ftf_offboard.sim.navigator import OffboardSetpoint
 from ftf_offboard.sim.personality import AUTOPILOT_ARDUPILOT
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import BUILDERS, FleetSnapshot
+from ftf_offboard.sim.wire import telemetry_frames
 
 COMPONENT_ID = 1
 """The autopilot's component id (MAV_COMP_ID_AUTOPILOT1)."""
@@ -82,6 +83,8 @@ class Link:
 
     endpoint: MavlinkEndpoint
     schedule: StreamSchedule
+    pack_datagrams: bool = False
+    """Send a batch of due telemetry as one datagram (several frames), as PX4 does."""
 
 
 def _finite_int(value: float) -> int | None:
@@ -154,9 +157,12 @@ class Vehicle:
         for link in self.links:
             due = link.schedule.pop_due(now_us)
             if due:
-                snap = self._snapshot()
-                for msg_id in due:
-                    link.endpoint.send(BUILDERS[msg_id](self, snap))
+                frames = telemetry_frames(self, self._snapshot(), due, link.endpoint)
+                if link.pack_datagrams:
+                    link.endpoint.send_frames(frames)
+                else:
+                    for frame in frames:
+                        link.endpoint.send_frame(frame)
 
     def _flush_statustext(self) -> None:
         lines, self.commander.messages = self.commander.messages, []
