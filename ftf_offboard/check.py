@@ -28,8 +28,11 @@ from ftf_offboard.laws import (
 )
 from ftf_offboard.metrics import convergence_time, formation_error_norms
 from ftf_offboard.model import PAPER_DISTURBANCE_RATE_BOUND_NMPS, QuadrotorParams
-from ftf_offboard.trajectories import Trajectory
+from ftf_offboard.slots import assign_slots, slot_points
+from ftf_offboard.trajectories import RampedTrajectory, Trajectory
 
+HOMES_KNOWN = "at rest at each vehicle's takeoff point"
+"""How :func:`initial_positions` describes a start from every vehicle's configured home."""
 DEFAULT_THRESHOLD_M = 0.05
 """Formation error ‖e_i‖ below which a vehicle counts as converged, metres."""
 DEFAULT_HORIZON_S = 60.0
@@ -78,7 +81,7 @@ def initial_positions(config: FlightConfig) -> tuple[np.ndarray, str]:
     climb = np.array([0.0, 0.0, config.takeoff_altitude_m])
     origins = [v.origin_enu_m for v in config.vehicles]
     if all(o is not None for o in origins):
-        return np.array(origins, dtype=float) + climb, "at rest at each vehicle's takeoff point"
+        return np.array(origins, dtype=float) + climb, HOMES_KNOWN
     return np.tile(climb, (len(config.vehicles), 1)), "at rest, all at (0, 0, takeoff altitude)"
 
 
@@ -161,6 +164,11 @@ def _graph_lines(config: FlightConfig) -> Iterator[str]:
 
 def _describe(leader: Trajectory) -> str:
     """A trajectory's kind and parameters, numbers in short form."""
+    if isinstance(leader, RampedTrajectory):
+        ramp = (f"speed ramped from rest over {leader.ramp_s:g} s" if leader.ramp_s > 0.0
+                else "full speed at once")
+        end = "" if leader.end_s is None else f", back to rest by t = {leader.end_s:g} s"
+        return f"{_describe(leader.inner)}; {ramp}{end}"
     if not dataclasses.is_dataclass(leader):
         return repr(leader)
 
@@ -175,11 +183,28 @@ def _describe(leader: Trajectory) -> str:
     return f"{type(leader).__name__}: {fields}"
 
 
+def _slot_lines(config: FlightConfig) -> Iterator[str]:
+    """Which vehicle takes which slot at the formation's start, from the configured homes."""
+    if not config.assign_slots:
+        yield "slots: as configured (formation.assign_slots = false)"
+        return
+    start, how = initial_positions(config)
+    if how != HOMES_KNOWN:
+        yield "slots: assigned at the formation's start, from where the vehicles hover (least total squared travel)"
+        return
+    assignment = assign_slots(start, slot_points(config.offsets, config.leader.sample(0.0)[0]))
+    names = config.names
+    pairs = ", ".join(f"{name} → {names[k]}'s" for name, k in zip(names, assignment.slots))
+    yield (f"slots from the configured homes (least total squared travel, {assignment.squared_travel_m2:.3g} m² "
+           f"against {assignment.configured_squared_travel_m2:.3g} m² as listed): {pairs}")
+
+
 def _formation_lines(config: FlightConfig) -> Iterator[str]:
     """The offsets Δ_i and the leader."""
     yield f"formation: {config.formation_shape}; offsets Δ_i (ENU m, x East, y North, z Up):"
     for name, offset in zip(config.names, config.offsets):
         yield f"  {name}: {_vector(offset)}"
+    yield from _slot_lines(config)
     yield f"leader: {_describe(config.leader)}"
     flight = "until Ctrl-C" if config.duration_s is None else f"{config.duration_s:g} s"
     yield f"mission: takeoff to {config.takeoff_altitude_m:g} m, formation flight {flight}, logs in {config.log_dir}/"
@@ -203,12 +228,16 @@ def _control_lines(config: FlightConfig) -> Iterator[str]:
     yaw = config.yaw
     yaw_text = f"fixed, ψ_d = {math.degrees(yaw.yaw_rad):g}° ENU" if yaw.policy == "fixed" else yaw.policy
     yield f"  yaw: {yaw_text}"
+    yield f"  ψ_d turns at most {math.degrees(yaw.max_rate_rad_s):g}°/s"
     s = config.safety
     yield (
         f"safety: geofence {_vector(s.geofence_min_m)} to {_vector(s.geofence_max_m)} m, "
         f"min altitude {s.min_altitude_m:g} m, max tilt {math.degrees(s.max_tilt_rad):g}°, "
-        f"max speed {s.max_speed_mps:g} m/s"
+        f"max speed {s.max_speed_mps:g} m/s, vehicles at least {s.min_separation_m:g} m apart "
+        f"(closer: {s.separation_action})"
     )
+    yield (f"mission end: hold at rest {config.settle_s:g} s, land once every vehicle is slower than "
+           f"{config.rest_speed_mps:g} m/s")
     f = config.failsafe
     yield (f"failsafe: telemetry stale after {f.telemetry_timeout_s:g} s; cut-off followers: {f.on_disconnect}; "
            f"link loss over {f.link_loss_window_s:g} s reported from {f.link_loss_warn_fraction:.0%}, "

@@ -38,6 +38,7 @@ from ftf_offboard.trajectories import (
     LineTrajectory,
     Trajectory,
     WaypointTrajectory,
+    ramped,
 )
 
 AUTOPILOTS = ("px4", "ardupilot")
@@ -53,9 +54,9 @@ DISCONNECT_POLICIES = ("repin", "land")
 
 LEADER_KEYS: dict[str, tuple[str, ...]] = {
     "hold": ("position", "duration_s"),
-    "line": ("start", "velocity_mps", "duration_s"),
-    "circle": ("center", "radius_m", "angular_rate_rad_s", "phase_deg", "duration_s"),
-    "lemniscate": ("center", "half_width_m", "angular_rate_rad_s", "phase_deg", "duration_s"),
+    "line": ("start", "velocity_mps", "duration_s", "ramp_s"),
+    "circle": ("center", "radius_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s"),
+    "lemniscate": ("center", "half_width_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s"),
     "waypoints": ("points", "speed_mps"),
 }
 """Each leader ``kind`` and the keys it takes besides ``kind``."""
@@ -120,6 +121,21 @@ DEFAULT_SAFETY_MAX_TILT_DEG = 60.0
 DEFAULT_MAX_SPEED_MPS = 12.0
 DEFAULT_MIN_ALTITUDE_M = 0.5
 DEFAULT_LOG_DIR = "runs"
+DEFAULT_LEADER_RAMP_S = 2.0
+"""Seconds over which a line, circle or lemniscate leader speeds up from rest and slows to it:
+the paper's 1 m/s leader then starts with at most 0.94 m/s² and 1.4 m/s³."""
+DEFAULT_SETTLE_S = 2.0
+"""At the end of the mission the formation holds at rest this long before landing, s."""
+DEFAULT_REST_SPEED_MPS = 0.2
+"""Landing starts only once every vehicle is slower than this, m/s (PX4's takeoff and landing
+detectors judge rest at a similar speed)."""
+DEFAULT_MIN_SEPARATION_M = 1.0
+"""Two vehicles closer than this are a safety event, metres (centre to centre: the paper's
+vehicle is 0.7 m across its rotors)."""
+SEPARATION_ACTIONS = ("land", "warn")
+"""What a separation below ``safety.min_separation_m`` does: land every vehicle, or report it."""
+DEFAULT_YAW_RATE_DEG_S = 45.0
+"""Fastest change of ψ_d, °/s: PX4's MPC_YAWRAUTO_MAX default."""
 
 
 @dataclass(frozen=True)
@@ -160,10 +176,11 @@ class VehicleConfig:
 @dataclass(frozen=True)
 class YawConfig:
     """Yaw reference ψ_d of (23). ``yaw_rad`` is ENU (from East, counter-clockwise); used by
-    ``fixed`` only."""
+    ``fixed`` only. ``max_rate_rad_s``: ψ_d never turns faster (rad/s)."""
 
     policy: str
     yaw_rad: float
+    max_rate_rad_s: float = math.radians(DEFAULT_YAW_RATE_DEG_S)
 
 
 @dataclass(frozen=True)
@@ -175,6 +192,8 @@ class SafetyConfig:
         min_altitude_m: lowest allowed z once airborne, metres (formation frame).
         max_tilt_rad: largest measured tilt, radians.
         max_speed_mps: largest measured speed, m/s.
+        min_separation_m: smallest allowed distance between two flying vehicles, m.
+        separation_action: one of :data:`SEPARATION_ACTIONS`.
     """
 
     geofence_min_m: tuple[float, float, float]
@@ -182,6 +201,8 @@ class SafetyConfig:
     min_altitude_m: float
     max_tilt_rad: float
     max_speed_mps: float
+    min_separation_m: float = DEFAULT_MIN_SEPARATION_M
+    separation_action: str = "land"
 
 
 @dataclass(frozen=True)
@@ -290,6 +311,10 @@ class FlightConfig:
             predict through it (``[control.inner_loop]``).
         observer: the translational disturbance observer (``[control.observer]``), or None.
         monitor: the live convergence monitor (``[safety.convergence]``).
+        assign_slots: the vehicles take the slots of least total squared travel at the
+            formation's start (``[formation] assign_slots``); False: vehicle i flies Δ_i.
+        settle_s: at the mission's end the formation holds at rest this long before landing, s.
+        rest_speed_mps: landing starts only once every vehicle is slower than this, m/s.
     """
 
     source: Path
@@ -313,6 +338,9 @@ class FlightConfig:
     inner_loop: InnerLoopConfig
     observer: TranslationalObserverConfig | None
     monitor: ConvergenceMonitorConfig
+    assign_slots: bool = True
+    settle_s: float = DEFAULT_SETTLE_S
+    rest_speed_mps: float = DEFAULT_REST_SPEED_MPS
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -358,6 +386,8 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     takeoff_altitude_m = mission.number("takeoff_altitude_m", DEFAULT_TAKEOFF_ALTITUDE_M, POSITIVE)
     mission_duration_s = mission.optional_number("duration_s", DURATION_RANGE)
     log_dir = Path(mission.string("log_dir", DEFAULT_LOG_DIR))
+    settle_s = mission.number("settle_s", DEFAULT_SETTLE_S, Range(0.0, 60.0))
+    rest_speed_mps = mission.number("rest_speed_mps", DEFAULT_REST_SPEED_MPS, Range(0.0, 5.0, low_open=True))
     mission.finish()
 
     origin_table = root.table("origin")
@@ -369,8 +399,9 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     formation = root.table("formation", required=True)
     offsets, shape = _offsets(formation, names)
     graph = _graph(formation.table("graph", required=True), names)
+    assign_slots = formation.boolean("assign_slots", True)
     formation.finish(_used_by_other_variants(SHAPE_KEYS, shape, "shape"))
-    leader = _leader(root.table("leader", required=True))
+    leader, ramp_s = _leader(root.table("leader", required=True))
     gains = _gains(control.table("gains"))
     scheme = control.string("scheme", "fixed_time", SCHEMES)
     rate_hz = control.number(
@@ -387,13 +418,15 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     mqtt_table = root.table("mqtt")
     mqtt = _mqtt(mqtt_table, Path(source).stem) if "mqtt" in root else None
 
-    duration_s = mission_duration_s if mission_duration_s is not None else leader.duration_s
+    leader = ramped(leader, ramp_s, mission_duration_s)
+    duration_s = min((d for d in (mission_duration_s, leader.duration_s) if d is not None), default=None)
     return FlightConfig(
         source=Path(source), vehicles=vehicles, graph=graph, offsets=offsets, formation_shape=shape,
         leader=leader, gains=gains, scheme=scheme, control_rate_hz=rate_hz, yaw=yaw, limits=limits,
         safety=safety, failsafe=failsafe, takeoff_altitude_m=takeoff_altitude_m,
         duration_s=duration_s, log_dir=log_dir, origin=origin, mqtt=mqtt,
-        inner_loop=inner_loop, observer=observer, monitor=monitor,
+        inner_loop=inner_loop, observer=observer, monitor=monitor, assign_slots=assign_slots,
+        settle_s=settle_s, rest_speed_mps=rest_speed_mps,
     )
 
 
@@ -612,10 +645,13 @@ def _edge_list(table: Table, index: dict[str, int]) -> list[tuple[int, int, floa
     return edges
 
 
-def _leader(table: Table) -> Trajectory:
-    """``[leader]``: ``kind`` and that kind's parameters (docs/config.md)."""
+def _leader(table: Table) -> tuple[Trajectory, float]:
+    """``[leader]``: ``kind`` and that kind's parameters (docs/config.md), and the seconds its
+    speed ramps over at the start and the end (``ramp_s``; not for ``hold`` and ``waypoints``,
+    which start and stop at rest already). The trajectory returned is not ramped yet."""
     kind = table.string("kind", choices=LEADER_KINDS)
     duration_s = table.optional_number("duration_s", DURATION_RANGE) if kind != "waypoints" else None
+    ramp_s = table.number("ramp_s", DEFAULT_LEADER_RAMP_S, Range(0.0, 600.0)) if "ramp_s" in LEADER_KEYS[kind] else DEFAULT_LEADER_RAMP_S
     if kind == "hold":
         trajectory: Trajectory = HoldTrajectory(table.vector3("position"), duration_s)
     elif kind == "line":
@@ -634,7 +670,7 @@ def _leader(table: Table) -> Trajectory:
     else:
         trajectory = _waypoints(table)
     table.finish(_used_by_other_variants(LEADER_KEYS, kind, "kind"))
-    return trajectory
+    return trajectory, ramp_s
 
 
 def _used_by_other_variants(variants: dict[str, tuple[str, ...]], chosen: str, selector: str) -> dict[str, str]:
@@ -738,11 +774,14 @@ def _convergence_monitor(table: Table) -> ConvergenceMonitorConfig:
 
 
 def _yaw(table: Table) -> YawConfig:
-    """``[control.yaw]``: ``policy`` and, for ``fixed``, a compass ``heading_deg`` (0 North, 90 East)."""
+    """``[control.yaw]``: ``policy``, for ``fixed`` a compass ``heading_deg`` (0 North, 90 East),
+    and ``max_rate_deg_s``, the fastest ψ_d turns (default PX4's MPC_YAWRAUTO_MAX)."""
     policy = table.string("policy", "fixed", YAW_POLICIES)
     heading_deg = table.number("heading_deg", 90.0, Range(-360.0, 360.0)) if policy == "fixed" else 90.0
+    max_rate_deg_s = table.number("max_rate_deg_s", DEFAULT_YAW_RATE_DEG_S, Range(0.0, 1000.0, low_open=True))
     table.finish({"heading_deg": "policy = 'fixed'"})
-    return YawConfig(policy=policy, yaw_rad=math.remainder(math.radians(90.0 - heading_deg), 2 * math.pi))
+    return YawConfig(policy=policy, yaw_rad=math.remainder(math.radians(90.0 - heading_deg), 2 * math.pi),
+                     max_rate_rad_s=math.radians(max_rate_deg_s))
 
 
 def _safety(table: Table) -> SafetyConfig:
@@ -765,6 +804,8 @@ def _safety(table: Table) -> SafetyConfig:
         ),
         max_speed_mps=table.number("max_speed_mps", DEFAULT_MAX_SPEED_MPS,
                                    Range(0.0, MAX_SPEED_LIMIT_MPS, low_open=True)),
+        min_separation_m=table.number("min_separation_m", DEFAULT_MIN_SEPARATION_M, Range(0.0, 1000.0)),
+        separation_action=table.string("separation_action", "land", SEPARATION_ACTIONS),
     )
     table.finish()
     return safety

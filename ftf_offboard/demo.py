@@ -181,7 +181,8 @@ def simulator_argv(count: int, target_base_port: int, bind_base_port: int, posit
 
 def pure_simulation(config: FlightConfig, summary: dict[str, Any], limits: Any,
                     yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The pure simulation from the flight's formation-start state: (times, (K, n) ‖e_i‖)."""
+    """The pure simulation from the flight's formation-start state, each vehicle on the slot it
+    was assigned: (times, (K, n) ‖e_i‖)."""
     from ftf_offboard.paper_closed_loop import simulate_closed_loop
 
     start = summary.get("formation_start_state")
@@ -198,8 +199,10 @@ def pure_simulation(config: FlightConfig, summary: dict[str, Any], limits: Any,
             marks.append(percent)
             print(f"pure simulation: {percent} %", flush=True)
 
+    assigned = (summary.get("slot_assignment") or {}).get("offsets_enu_m")
+    offsets = np.array([assigned[name] for name in config.names]) if assigned else config.offsets
     result = simulate_closed_loop(
-        np.array(start["positions_enu_m"]), config.graph, config.offsets, config.leader, config.gains, limits,
+        np.array(start["positions_enu_m"]), config.graph, offsets, config.leader, config.gains, limits,
         duration_s=duration, dt_s=1.0 / PHYSICS_RATE_HZ, control_period_s=period, yaw=yaw,
         scheme=config.scheme, initial_velocities=np.array(start["velocities_enu_mps"]),
         record_every=int(round(period * PHYSICS_RATE_HZ)), progress=progress)

@@ -245,6 +245,93 @@ class WaypointTrajectory:
         return a + s * chord, chord * ds / segment_s, chord * dds / segment_s**2
 
 
+def _ramp_rate(u: float) -> tuple[float, float, float]:
+    """The time warp's rate r(u) = 10u³ − 15u⁴ + 6u⁵ on u ∈ [0, 1] (0 → 1 with zero slope and
+    curvature at both ends), its integral R(u) = ∫₀ᵘ r and its derivative r'(u)."""
+    u = min(max(u, 0.0), 1.0)
+    rate = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    integral = u**4 * (2.5 - 3.0 * u + u**2)
+    slope = 30.0 * u**2 * (1.0 - u) ** 2
+    return rate, integral, slope
+
+
+@dataclass(frozen=True)
+class RampedTrajectory:
+    """``inner`` flown on a warped clock s(t) that starts and stops at rest, smoothly.
+
+    p_d(t) = p_inner(s(t)), ṗ_d = ṗ_inner(s)·ṡ, p̈_d = p̈_inner(s)·ṡ² + ṗ_inner(s)·s̈, with
+    ṡ(t) = r(t/T) rising from 0 to 1 over the first ``ramp_s`` = T seconds (r the quintic of
+    :func:`_ramp_rate`), 1 in between, and falling back to 0 over the last T seconds before
+    ``end_s``. The path is the inner one; only the speed along it ramps. ṡ, s̈ and the jerk's
+    factor s⃛ are continuous and bounded (|s̈| ≤ 15/(8T), |s⃛| ≤ 10/(√3 T²)), so a leader of speed
+    v starts with acceleration at most 15v/(8T) and no velocity step. Over a ramp the inner
+    clock advances T/2; ``end_s`` shorter than 2T shortens both ramps to end_s/2. ``end_s``
+    None: unbounded, only the start ramps. ``ramp_s`` 0: no ramp, the inner clock stopped at
+    ``end_s`` (a velocity step there, as the paper's leader (38) has at its start).
+    """
+
+    inner: Trajectory
+    ramp_s: float
+    end_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.ramp_s) and self.ramp_s >= 0.0):
+            raise ValueError(f"ramp_s must be >= 0 seconds, got {self.ramp_s!r}")
+        if self.ramp_s == 0.0 and self.end_s is None:
+            raise ValueError("a trajectory without a ramp needs an end_s")
+        _check_duration(self.end_s)
+
+    @property
+    def duration_s(self) -> float | None:
+        """The warped end: at rest from ``end_s`` on."""
+        return self.end_s
+
+    def _ramp(self) -> float:
+        return self.ramp_s if self.end_s is None else min(self.ramp_s, 0.5 * self.end_s)
+
+    def warp(self, t: float) -> tuple[float, float, float]:
+        """s(t), ṡ(t), s̈(t): the inner clock, its rate and the rate's derivative."""
+        ramp = self._ramp()
+        if ramp == 0.0:
+            assert self.end_s is not None
+            return (t, 1.0, 0.0) if t < self.end_s else (self.end_s, 0.0, 0.0)
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0
+        if t < ramp:
+            rate, integral, slope = _ramp_rate(t / ramp)
+            return ramp * integral, rate, slope / ramp
+        inner_end = None if self.end_s is None else self.end_s - ramp
+        if inner_end is None or t <= self.end_s - ramp:
+            return 0.5 * ramp + (t - ramp), 1.0, 0.0
+        if t >= self.end_s:
+            return inner_end, 0.0, 0.0
+        u = (self.end_s - t) / ramp
+        rate, integral, slope = _ramp_rate(u)
+        return inner_end - ramp * integral, rate, -slope / ramp
+
+    def sample(self, t: float) -> Sample:
+        """The inner trajectory at s(t), its derivatives by the chain rule."""
+        s, rate, rate_change = self.warp(t)
+        position, velocity, acceleration = self.inner.sample(s)
+        return position, velocity * rate, acceleration * rate * rate + velocity * rate_change
+
+
+def ramped(trajectory: Trajectory, ramp_s: float, end_s: float | None) -> Trajectory:
+    """``trajectory`` started and stopped at rest over ``ramp_s`` seconds, at rest from ``end_s``
+    (None: the trajectory's own end, warped: duration + ramp_s). A hold is returned as it is,
+    and so are waypoints (already rest to rest, quintic) unless ``end_s`` cuts them short; with
+    ``ramp_s`` 0 only an ``end_s`` before the trajectory's own end stops it (with a step)."""
+    own_end = trajectory.duration_s
+    cut_short = end_s is not None and (own_end is None or end_s < own_end)
+    if isinstance(trajectory, HoldTrajectory) or (isinstance(trajectory, WaypointTrajectory) and not cut_short):
+        return trajectory
+    if ramp_s == 0.0 and not cut_short:
+        return trajectory
+    if own_end is not None and not cut_short:
+        end_s = own_end + ramp_s
+    return RampedTrajectory(trajectory, ramp_s, end_s)
+
+
 #: The paper's leader speed: ω in (38), rad/s.
 PAPER_LEADER_RATE_RAD_S = 0.2
 

@@ -216,9 +216,9 @@ BAD_CONFIGS = [
     ("leader outside the geofence", _append("[safety]\ngeofence_max_m = [4.0, 100.0, 50.0]"),
      "leader: the formation leaves safety's geofence at t = "),
     ("leader too fast", _append("[safety]\nmax_speed_mps = 0.5"),
-     "leader: the leader moves at 1 m/s at t = 0.0 s, above safety.max_speed_mps = 0.5"),
+     "leader: the leader moves at 0.545 m/s at t = 1.0 s, above safety.max_speed_mps = 0.5"),
     ("leader beyond the acceleration limits", _replace("angular_rate_rad_s = -0.2", "angular_rate_rad_s = -1.5"),
-     "leader: at t = 0.0 s the leader accelerates at [0.0, -11.25, 0.0] m/s² (tilt 48.9°, |μ+g| 14.9 m/s²), "
+     "leader: at t = 1.5 s the leader accelerates at [-3.4, -9.25, 0.0] m/s² (tilt 45.1°, |μ+g| 13.9 m/s²), "
      "beyond the limits of vehicle 'a' (tilt 45.0°, |μ+g| 19.6 m/s², μz+g ≥ 2.35 m/s²)"),
     ("bad scheme", _append('[control]\nscheme = "pid"'),
      "control.scheme: expected one of fixed_time, finite_time, linear, got 'pid'"),

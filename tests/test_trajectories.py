@@ -14,6 +14,7 @@ from ftf_offboard.trajectories import (
     LineTrajectory,
     WaypointTrajectory,
     paper_leader,
+    ramped,
 )
 
 _STEP_S = 1e-5
@@ -151,3 +152,51 @@ def test_samples_are_fresh_arrays() -> None:
 def test_moving_trajectories_already_move_at_time_zero() -> None:
     np.testing.assert_allclose(TRAJECTORIES["line"].sample(0.0)[1], [1.0, -0.5, 0.2])
     assert np.linalg.norm(TRAJECTORIES["circle"].sample(0.0)[1]) == pytest.approx(1.2)
+
+
+# -- starts and stops at rest ---------------------------------------------------------------------
+
+
+def _series(trajectory, t0: float, t1: float, dt: float = 1e-3):
+    times = np.arange(t0, t1, dt)
+    samples = [trajectory.sample(float(t)) for t in times]
+    return times, *(np.array([s[k] for s in samples]) for k in range(3))
+
+
+def test_a_line_leader_with_a_duration_no_longer_steps_its_velocity() -> None:
+    line = LineTrajectory((0.0, 0.0, 5.0), (0.71, 0.0, 0.0), 10.0)
+    leader = ramped(line, 2.0, None)
+    assert leader.duration_s == pytest.approx(12.0)
+    times, position, velocity, acceleration = _series(leader, -0.5, 13.0)
+    dt = times[1] - times[0]
+    assert np.abs(np.diff(velocity, axis=0)).max() < 0.71 * 1e-2  # no jump: the raw line steps 0.71 m/s
+    assert np.abs(np.diff(line.sample(10.0 - 1e-9)[1] - line.sample(10.0)[1])).max() > 0.7
+    assert np.abs(acceleration).max() <= 15.0 / 8.0 * 0.71 / 2.0 + 1e-9
+    jerk = np.diff(acceleration, axis=0) / dt
+    assert np.abs(jerk).max() <= 10.0 / np.sqrt(3.0) * 0.71 / 4.0 * 1.01
+    np.testing.assert_allclose(velocity[0], 0.0)
+    np.testing.assert_allclose(velocity[-1], 0.0)
+    np.testing.assert_allclose(position[-1], (7.1, 0.0, 5.0))  # the same line, end to end
+    np.testing.assert_allclose(np.gradient(position[:, 0], dt)[5:-5], velocity[5:-5, 0], atol=1e-4)
+    np.testing.assert_allclose(np.gradient(velocity[:, 0], dt)[5:-5], acceleration[5:-5, 0], atol=1e-3)
+
+
+def test_a_circle_starts_at_rest_and_a_mission_end_brings_it_to_rest_on_its_path() -> None:
+    leader = ramped(paper_leader(), 2.0, 40.0)
+    _, position, velocity, acceleration = _series(leader, 0.0, 41.0, 1e-2)
+    np.testing.assert_allclose(velocity[0], 0.0)
+    np.testing.assert_allclose(velocity[-1], 0.0)
+    np.testing.assert_allclose(acceleration[-1], 0.0, atol=1e-12)
+    radius = np.linalg.norm(position[:, :2], axis=1)
+    np.testing.assert_allclose(radius, 5.0)  # still the paper's circle, only the speed ramps
+    speeds = np.linalg.norm(velocity, axis=1)
+    assert speeds.max() == pytest.approx(1.0)
+    assert np.abs(np.diff(speeds)).max() < 0.02
+
+
+def test_without_a_ramp_a_mission_end_still_stops_an_endless_leader() -> None:
+    assert ramped(paper_leader(), 0.0, None) == paper_leader()
+    stopped = ramped(paper_leader(), 0.0, 40.0)
+    np.testing.assert_allclose(stopped.sample(0.0)[1], paper_leader().sample(0.0)[1])
+    np.testing.assert_allclose(stopped.sample(45.0)[0], paper_leader().sample(40.0)[0])
+    np.testing.assert_allclose(stopped.sample(45.0)[1], 0.0)

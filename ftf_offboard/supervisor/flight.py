@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import math
 import signal
 import sys
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from ftf_offboard import yaw as yaw_reference
 from ftf_offboard.config import FlightConfig
 from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import ActuatorLimits, tracking_error
@@ -165,6 +165,9 @@ class Flight:
         self._checkpointed: tuple[object, ...] = ()
         self._checkpoint_failed = False
         self.link_quality: LinkQualityMonitor | None = None
+        self._yaw_command: np.ndarray | None = None
+        """ψ_d as sent, each vehicle's (n,), ENU rad: turned towards the policy's at a bounded rate."""
+        self._yaw_time_s = 0.0
 
     async def run(self) -> FlightResult:
         """Fly, land, close the logs; always returns (errors become a failed result)."""
@@ -316,7 +319,7 @@ class Flight:
             return None
         limits = Limits(self.limits.actuator, self.limits.hover_thrust[vehicles],
                         self.limits.thrust_min[vehicles], self.limits.thrust_max[vehicles])
-        yaw = self._yaw(vehicles, plan, sequencer)
+        yaw = self._yaw(vehicles, plan, sequencer, state, now)
         positions = state.predicted_positions_enu(now, self.config.failsafe.telemetry_timeout_s)
         velocities = self.velocity_bias.update(state.sample_clock_s, state.positions_enu(), state.velocities_enu())
         if sequencer.phase is Phase.TAKEOFF and not self._compensating:
@@ -346,12 +349,22 @@ class Flight:
                                              leader_position, plan.leader[1])
         return dataclasses.replace(setpoints, errors=errors, error_rates=error_rates)
 
-    def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer) -> np.ndarray:
-        if self.config.yaw.policy == "along_track" and plan.leader is not None:
-            velocity = plan.leader[1]
-            if math.hypot(velocity[0], velocity[1]) > 0.1:
-                sequencer.formation_yaw[:] = math.atan2(velocity[1], velocity[0])
-        return sequencer.formation_yaw[vehicles]
+    def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer, state: FleetState,
+             now: float) -> np.ndarray:
+        """ψ_d of the tick: the policy's (``along_track``: the leader's heading while it moves, the
+        last one while it stops), reached from each vehicle's own heading at the first tick at
+        no more than ``control.yaw.max_rate_deg_s``."""
+        if self.config.yaw.policy == "along_track" and plan.leader is not None and sequencer.phase is Phase.FORMATION:
+            held = float(sequencer.formation_yaw[vehicles[0]])
+            sequencer.formation_yaw[:] = yaw_reference.track_heading(plan.leader[1], held)
+        if self._yaw_command is None:
+            measured = state.euler_enu()[:, 2]
+            self._yaw_command = np.where(np.isfinite(measured), measured, sequencer.formation_yaw)
+            self._yaw_time_s = now
+        step = self.config.yaw.max_rate_rad_s * max(now - self._yaw_time_s, 0.0)
+        self._yaw_command = yaw_reference.rate_limited(self._yaw_command, sequencer.formation_yaw, step)
+        self._yaw_time_s = now
+        return self._yaw_command[vehicles]
 
     def _record(self, now: float, plan: TickPlan, setpoints: Setpoints | None, state: FleetState,
                 sequencer: Sequencer) -> None:
@@ -440,6 +453,11 @@ class Flight:
             "formation_start_state": record.formation_start_state,
             "origin": None if state.origin is None else vars(state.origin),
             "formation_yaw_rad": sequencer.formation_yaw.tolist(),
+            "slot_assignment": record.slot_assignment,
+            "separation": {"min_separation_m": config.safety.min_separation_m,
+                           "action": config.safety.separation_action,
+                           "closest_approach": record.closest_approach},
+            "settle": record.settle,
             "results": self._history.summary(self.names),
             "convergence_monitor": {"action": config.monitor.action, "findings": self.monitor.findings},
             "inner_loop": {

@@ -16,8 +16,14 @@ Rules that hold in every phase:
   nothing from us again (no setpoint, no command, not even a landing).
 - A vehicle whose telemetry is older than the timeout leaves the formation (``lost``); the rest
   regroup (:mod:`ftf_offboard.supervisor.failsafe`).
-- End of the trajectory, Ctrl-C/SIGTERM, or a failure: every vehicle we command lands, and
-  the sequence ends when each of them reports disarmed.
+- Two flying vehicles closer than ``safety.min_separation_m`` are a safety event: reported,
+  and by ``safety.separation_action`` the formation lands.
+- At the formation's start the vehicles take the slots of least total squared travel
+  (:mod:`ftf_offboard.slots`), unless ``formation.assign_slots`` is false.
+- End of the trajectory: the formation holds at the leader's last point, at rest, for
+  ``mission.settle_s`` and until every vehicle is slower than ``mission.rest_speed_mps``; then
+  it lands. Ctrl-C/SIGTERM or a failure: every vehicle we command lands at once. The sequence
+  ends when each of them reports disarmed.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ftf_offboard import frames
+from ftf_offboard import frames, slots, yaw
 from ftf_offboard.config import FlightConfig
 from ftf_offboard.supervisor import failsafe
 from ftf_offboard.supervisor.autopilot import (
@@ -68,6 +74,9 @@ TAKEOFF_YAW_TOLERANCE_RAD = 0.05
 pitch for ψ_d, so a vehicle still turning would push its thrust the wrong way."""
 TAKEOFF_SETTLE_TIMEOUT_S = 10.0
 """The formation starts at most this long after the takeoff reference stopped, seconds."""
+SETTLE_TIMEOUT_S = 10.0
+"""At the mission's end, the longest wait beyond ``settle_s`` for every vehicle to come to rest
+before landing anyway (the event says how fast they still were), seconds."""
 LAND_TIMEOUT_S = 90.0
 MAV_RESULT_NAMES = {1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED", 5: "IN_PROGRESS",
                     6: "CANCELLED"}
@@ -145,6 +154,11 @@ class FlightRecord:
     events: list[str] = field(default_factory=list)
     formation_start_s: float | None = None
     formation_start_state: dict[str, list[list[float]]] | None = None
+    slot_assignment: dict[str, object] | None = None
+    closest_approach: dict[str, object] | None = None
+    """The smallest distance between two flying vehicles: ``distance_m``, ``vehicles``, ``at_s``."""
+    settle: dict[str, object] | None = None
+    """The end of the mission: ``start_s`` (holding at rest), ``land_s``, ``max_speed_mps`` at landing."""
     outcome: str = ""
     failure: str = ""
 
@@ -187,6 +201,10 @@ class Sequencer:
         self._membership: failsafe.Membership | None = None
         self._membership_key: tuple[int, ...] = ()
         self.formation_yaw = np.full(n, config.yaw.yaw_rad)
+        self.offsets = np.array(config.offsets, dtype=float)
+        """Δ_i each vehicle flies: the configured ones, reordered by the slot assignment."""
+        self._too_close: set[tuple[int, int]] = set()
+        self._settle_start_s: float | None = None
         self._leave_requests: list[tuple[int, str]] = []
         self._formation_gate = formation_gate
         self._settled_s: float | None = None
@@ -345,6 +363,34 @@ class Sequencer:
                 names = ", ".join(self.config.vehicles[i].name for i in commanded[crossed])
                 self._fail(f"safety: {names} {what}", now_s)
                 return
+        self._watch_separation(commanded, positions, now_s)
+
+    def _watch_separation(self, commanded: np.ndarray, positions: np.ndarray, now_s: float) -> None:
+        """Every pair of flying vehicles at least ``safety.min_separation_m`` apart: a pair that
+        comes closer is reported once (until it is apart again) and, by policy, lands everyone.
+        The closest approach of the flight is recorded."""
+        if commanded.size < 2:
+            return
+        distances, neighbours = slots.nearest_separation(positions)
+        closest = int(np.argmin(distances))
+        pair = sorted((int(commanded[closest]), int(commanded[neighbours[closest]])))
+        names = [self.config.vehicles[i].name for i in pair]
+        record = self.record.closest_approach
+        if record is None or distances[closest] < record["distance_m"]:
+            self.record.closest_approach = {"distance_m": float(distances[closest]), "vehicles": names,
+                                            "at_s": now_s, "phase": self.phase.value}
+        limit = self.config.safety.min_separation_m
+        close = {tuple(sorted((int(commanded[k]), int(commanded[neighbours[k]]))))
+                 for k in np.flatnonzero(distances < limit)}
+        for i, j in sorted(close - self._too_close):
+            what = (f"safety: {self.config.vehicles[i].name} and {self.config.vehicles[j].name} "
+                    f"{np.linalg.norm(self.state.positions_enu()[i] - self.state.positions_enu()[j]):.2f} m apart "
+                    f"(safety.min_separation_m = {limit:g})")
+            if self.config.safety.separation_action == "land":
+                self._fail(what, now_s)
+                return
+            self._event(f"{now_s:.2f} s: {what}")
+        self._too_close = close
 
     def abort(self, reason: str, now_s: float) -> None:
         """A failure outside the sequence (e.g. an error in the tick): land what we command."""
@@ -411,13 +457,15 @@ class Sequencer:
         return "no GLOBAL_POSITION_INT to place its local origin (configure origin_enu_m)"
 
     def _hold_initial_yaw(self) -> None:
-        """ψ_d from the yaw policy, fixed before takeoff so every vehicle turns to it on the way up."""
+        """ψ_d from the yaw policy, fixed before takeoff so every vehicle turns to it on the way
+        up: with ``along_track``, the heading the leader first moves along (a leader starting
+        at rest has none at t = 0)."""
         if self.config.yaw.policy == "hold_initial":
             self.formation_yaw = self.state.euler_enu()[:, 2].copy()
         elif self.config.yaw.policy == "along_track":
-            velocity = self.config.leader.sample(0.0)[1]
-            if math.hypot(velocity[0], velocity[1]) > 0.0:
-                self.formation_yaw[:] = math.atan2(velocity[1], velocity[0])
+            heading = yaw.first_heading(self.config.leader)
+            if heading is not None:
+                self.formation_yaw[:] = heading
 
     def _stream(self, now_s: float) -> TickPlan:
         if now_s - self.phase_start_s >= PRESTREAM_S:
@@ -490,7 +538,34 @@ class Sequencer:
                         formation.offsets[commanded], np.zeros(3), formation.gains)
         return TickPlan(commanded, sub, leader, lambda lead_s: reference.sample(elapsed + lead_s))
 
+    def _assign_slots(self) -> None:
+        """The commanded vehicles take the slots p_d(0) + Δ_k − Δ̄ among theirs of least total
+        squared travel from where they hover (:func:`ftf_offboard.slots.assign_slots`)."""
+        commanded = self._indices(Role.COMMANDED)
+        configured = np.asarray(self.config.offsets, dtype=float)
+        names = self.config.names
+        if not self.config.assign_slots or commanded.size < 2:
+            self.record.slot_assignment = {"enabled": self.config.assign_slots,
+                                           "slots": {name: name for name in names}}
+            return
+        points = slots.slot_points(configured, self.config.leader.sample(0.0)[0])
+        assignment = slots.assign_slots(self.state.positions_enu()[commanded], points[commanded])
+        self.offsets[commanded] = configured[commanded][assignment.slots]
+        taken = {int(v): int(commanded[k]) for v, k in zip(commanded, assignment.slots)}
+        self.record.slot_assignment = {
+            "enabled": True,
+            "slots": {name: names[taken.get(i, i)] for i, name in enumerate(names)},
+            "offsets_enu_m": dict(zip(names, self.offsets.tolist())),
+            "squared_travel_m2": assignment.squared_travel_m2,
+            "configured_squared_travel_m2": assignment.configured_squared_travel_m2,
+        }
+        if assignment.changed:
+            moved = ", ".join(f"{names[v]} → slot of {names[k]}" for v, k in taken.items() if v != k)
+            self._event(f"slots assigned: {moved} (squared travel {assignment.squared_travel_m2:.3g} m² "
+                        f"instead of {assignment.configured_squared_travel_m2:.3g} m²)")
+
     def _start_formation(self, start_s: float, now_s: float) -> None:
+        self._assign_slots()
         self.record.formation_start_s = start_s
         self.record.formation_start_state = {
             "positions_enu_m": self.state.positions_enu().tolist(),
@@ -513,7 +588,7 @@ class Sequencer:
             if self._membership is not None and key == self._membership_key:
                 return self._membership
             membership = failsafe.formation_without(
-                self.config.graph, self.config.offsets, self.config.gains, remaining,
+                self.config.graph, self.offsets, self.config.gains, remaining,
                 self.config.failsafe.on_disconnect, self.config.scheme)
             self._membership, self._membership_key = membership, key
             for i in membership.repinned:
@@ -524,17 +599,36 @@ class Sequencer:
     def _formation_step(self, now_s: float) -> TickPlan:
         tau = self.formation_time(now_s)
         duration = self.config.duration_s
-        if duration is not None and tau >= duration:
+        membership = self.membership(now_s)
+        if duration is not None and tau >= duration and self._at_rest_to_land(tau - duration, membership.members, now_s):
             self.request_stop("end of the trajectory")
             self._begin_landing(now_s)
             return self._no_stream()
-        membership = self.membership(now_s)
         if membership.members.size == 0:
             self._fail("no vehicle left in the formation", now_s)
             return self._no_stream()
         leader = self.config.leader
         return TickPlan(membership.members, membership.formation, leader.sample(tau),
                         lambda lead_s: leader.sample(tau + lead_s))
+
+    def _at_rest_to_land(self, held_s: float, members: np.ndarray, now_s: float) -> bool:
+        """At the mission's end: True once the formation has held at the leader's last point for
+        ``settle_s`` with every vehicle slower than ``rest_speed_mps`` (or after
+        :data:`SETTLE_TIMEOUT_S` more, reported); until then it keeps flying the formation."""
+        if self._settle_start_s is None:
+            self._settle_start_s = now_s
+            self._event(f"{now_s:.2f} s: end of the trajectory: holding at rest for {self.config.settle_s:g} s")
+        speeds = np.linalg.norm(self.state.velocities_enu()[members], axis=1) if members.size else np.zeros(1)
+        fastest = float(speeds.max())
+        at_rest = held_s >= self.config.settle_s and fastest < self.config.rest_speed_mps
+        timed_out = held_s >= self.config.settle_s + SETTLE_TIMEOUT_S
+        if not (at_rest or timed_out):
+            return False
+        if timed_out and not at_rest:
+            self._event(f"{now_s:.2f} s: not at rest {SETTLE_TIMEOUT_S:g} s after the settle time "
+                        f"(fastest {fastest:.2f} m/s > {self.config.rest_speed_mps:g} m/s): landing anyway")
+        self.record.settle = {"start_s": self._settle_start_s, "land_s": now_s, "max_speed_mps": fastest}
+        return True
 
     def _land_vehicle(self, vehicle: int, now_s: float, reason: str) -> None:
         track = self.tracks[vehicle]

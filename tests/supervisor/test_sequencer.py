@@ -426,3 +426,112 @@ def test_nan_and_time_jumps_over_real_udp_are_dropped_and_counted(tmp_path: Path
             vehicle.close()
 
     _with_links(config, body)
+
+
+# -- separation, slots and the end of the mission ------------------------------------------------
+
+
+def _edited_config(tmp_path: Path, base_port: int, old: str, new: str) -> FlightConfig:
+    path = write_config(tmp_path, base_port, duration_s=30.0)
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    return load_config(path)
+
+
+def _run_with(config: FlightConfig, check: Callable[[Fleet, Links], None]) -> None:
+    async def body(links: Links) -> None:
+        check(Fleet(config, links), links)
+
+    _with_links(config, body)
+
+
+def test_two_vehicles_closer_than_the_minimum_separation_land_the_formation(tmp_path: Path) -> None:
+    def check(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links)
+        fleet.positions[2] = fleet.positions[1] + (0.4, 0.0, 0.0)  # 0.4 m apart, the limit is 1 m
+        fleet.all(0.3)
+        sequencer.step(0.3)
+        assert sequencer.record.failure == "safety: uav2 and uav3 0.40 m apart (safety.min_separation_m = 1)"
+        assert sequencer.phase is Phase.LAND
+        assert sequencer.record.closest_approach is not None
+        assert sequencer.record.closest_approach["vehicles"] == ["uav2", "uav3"]
+        assert abs(sequencer.record.closest_approach["distance_m"] - 0.4) < 1e-9
+
+    _run(tmp_path, check)
+
+
+def test_with_the_warn_policy_a_close_pair_is_reported_once_and_the_closest_approach_kept(tmp_path: Path) -> None:
+    config = _edited_config(tmp_path, free_udp_port_block(3), "[safety]\n",
+                            '[safety]\nmin_separation_m = 1.5\nseparation_action = "warn"\n')
+
+    def check(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links)
+        side = float(np.linalg.norm(SLOTS_ENU[1] - SLOTS_ENU[2]))
+        fleet.positions[2] = fleet.positions[1] + (1.2, 0.0, 0.0)
+        for k in range(1, 4):
+            fleet.all(0.1 * k)
+            sequencer.step(0.1 * k)
+        warnings = [e for e in sequencer.record.events if "apart" in e]
+        assert warnings == ["0.10 s: safety: uav2 and uav3 1.20 m apart (safety.min_separation_m = 1.5)"]
+        assert not sequencer.record.failure and sequencer.phase is Phase.FORMATION
+        fleet.positions[2] = SLOTS_ENU[2]
+        fleet.all(0.4)
+        sequencer.step(0.4)
+        assert sequencer.record.closest_approach["distance_m"] < side
+        assert abs(sequencer.record.closest_approach["distance_m"] - 1.2) < 1e-9
+
+    _run_with(config, check)
+
+
+def test_mirrored_vehicles_take_the_slots_of_least_travel_and_the_file_order_when_asked(tmp_path: Path) -> None:
+    def check(fleet: Fleet, links: Links) -> None:
+        leader = fleet.config.leader.sample(0.0)[0]
+        slots_enu = leader + fleet.config.offsets - fleet.config.offsets.mean(axis=0)
+        fleet.positions = slots_enu[[0, 2, 1]] + (0.0, 0.0, -2.0)  # uav2 hovers below uav3's slot, and back
+        sequencer = _flying(fleet, links)
+        assert sequencer.record.slot_assignment["slots"] == {"uav1": "uav1", "uav2": "uav3", "uav3": "uav2"}
+        np.testing.assert_allclose(sequencer.offsets, fleet.config.offsets[[0, 2, 1]])
+        plan = sequencer.step(0.0)
+        np.testing.assert_allclose(plan.formation.offsets, fleet.config.offsets[[0, 2, 1]])
+
+    config = _edited_config(tmp_path, free_udp_port_block(3), "assign_slots = false", "assign_slots = true")
+    _run_with(config, check)
+
+    def as_listed(fleet: Fleet, links: Links) -> None:
+        fleet.positions = SLOTS_ENU[[0, 2, 1]]
+        sequencer = _flying(fleet, links)
+        assert sequencer.record.slot_assignment["enabled"] is False
+        np.testing.assert_allclose(sequencer.offsets, fleet.config.offsets)
+
+    _run(tmp_path, as_listed)
+
+
+def test_at_the_mission_end_the_formation_holds_at_rest_before_it_lands(tmp_path: Path) -> None:
+    def check(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links)
+        fleet.velocities[1] = (0.5, 0.0, 0.0)  # still moving when the trajectory ends
+        for at_s in (30.0, 32.5, 35.0):  # duration 30 s, settle 2 s
+            fleet.all(at_s)
+            plan = sequencer.step(at_s)
+            assert sequencer.phase is Phase.FORMATION and plan.vehicles.tolist() == [0, 1, 2], at_s
+        np.testing.assert_allclose(plan.leader[1], 0.0)
+        fleet.velocities[1] = (0.1, 0.0, 0.0)
+        fleet.all(35.1)
+        sequencer.step(35.1)
+        assert sequencer.phase is Phase.LAND and sequencer.stop_reason == "end of the trajectory"
+        assert sequencer.record.settle == {"start_s": 30.0, "land_s": 35.1, "max_speed_mps": 0.1}
+
+    _run(tmp_path, check)
+
+    def at_rest_at_once(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links)
+        for at_s in (30.0, 31.9):
+            fleet.all(at_s)
+            sequencer.step(at_s)
+            assert sequencer.phase is Phase.FORMATION, at_s
+        fleet.all(32.0)
+        sequencer.step(32.0)
+        assert sequencer.phase is Phase.LAND
+
+    _run(tmp_path, at_rest_at_once)
