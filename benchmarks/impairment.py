@@ -85,7 +85,7 @@ def fly_once(loss: float, delay_ms: float, seed: int, lockstep: bool = False,
             children.append(proxy)
             assert proxy.stdout is not None and proxy.stdout.readline().startswith("ready:")
             sim = _start("sim", "--count", str(COUNT), "--target-base-port", str(proxy_in), "--bind-base-port",
-                         str(vehicles), f"--initial-positions={INITIAL_POSITIONS}", "--inner-loop", "paper",
+                         str(vehicles), "--gcs-port", "0", f"--initial-positions={INITIAL_POSITIONS}", "--inner-loop", "paper",
                          *(["--lockstep", "--lockstep-period", "0.02", "--speed", "4"] if lockstep else ["--speed", "1"]))
             children.append(sim)
             assert sim.stdout is not None and sim.stdout.readline().startswith("ready:")

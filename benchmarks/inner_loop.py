@@ -50,7 +50,7 @@ def measure_builtin(inner_loop: str) -> InnerLoopFigures:
     """Start ``ftf-offboard sim --lockstep --inner-loop INNER_LOOP`` on free ports, fly, stop it."""
     base = free_udp_port_block(2)
     argv = [sys.executable, "-m", "ftf_offboard.cli", "sim", "--target-base-port", str(base),
-            "--bind-base-port", str(base + 1), "--lockstep", "--inner-loop", inner_loop]
+            "--bind-base-port", str(base + 1), "--gcs-port", "0", "--lockstep", "--inner-loop", inner_loop]
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                              start_new_session=True)

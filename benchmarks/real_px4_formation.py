@@ -79,7 +79,7 @@ def fly_builtin(run_dir: Path, work_dir: Path, inner_loop: str = "px4", estimato
     local_config = work_dir / f"builtin-{inner_loop}-{estimator_error}.toml"
     local_config.write_text(text)
     sim = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", "3", "--target-base-port",
-                            str(vehicle_ports), "--bind-base-port", str(bind_ports), "--initial-positions", HOMES_ENU,
+                            str(vehicle_ports), "--bind-base-port", str(bind_ports), "--gcs-port", "0", "--initial-positions", HOMES_ENU,
                             "--lockstep", "--speed", "4", "--inner-loop", inner_loop,
                             "--estimator-error", estimator_error],
                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)

@@ -36,6 +36,7 @@ from ftf_offboard.trajectories import (
     HoldTrajectory,
     LemniscateTrajectory,
     LineTrajectory,
+    RampedTrajectory,
     Trajectory,
     WaypointTrajectory,
     ramped,
@@ -346,6 +347,16 @@ class FlightConfig:
     def names(self) -> tuple[str, ...]:
         """Vehicle names in formation order."""
         return tuple(v.name for v in self.vehicles)
+
+
+def with_duration(config: FlightConfig, duration_s: float) -> FlightConfig:
+    """``config`` flying ``duration_s`` seconds of formation (at most the leader's own), its
+    leader brought to rest by then over the same ramp."""
+    leader = config.leader
+    ramp_s, inner = (leader.ramp_s, leader.inner) if isinstance(leader, RampedTrajectory) else (0.0, leader)
+    leader = ramped(inner, ramp_s, duration_s)
+    return dataclasses.replace(config, leader=leader, duration_s=min(
+        d for d in (duration_s, leader.duration_s) if d is not None))
 
 
 def load_config(path: str | os.PathLike[str], *, probe_ports: bool = True) -> FlightConfig:

@@ -34,12 +34,12 @@ from typing import Any
 
 import numpy as np
 
-from ftf_offboard.config import FlightConfig, load_config
+from ftf_offboard.config import FlightConfig, load_config, with_duration
 from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
 from ftf_offboard.mavlink.connection import parse_connection_url
 from ftf_offboard.metrics import convergence_time
-from ftf_offboard.ports import LOOPBACK, free_udp_port_block
+from ftf_offboard.ports import GCS_PORT, LOOPBACK, free_udp_port_block
 
 HOST = LOOPBACK
 PHYSICS_RATE_HZ = 1000
@@ -66,6 +66,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="fly in real time on the wall clock instead of the simulator's lockstep")
     parser.add_argument("--port-base", type=int, default=None, metavar="PORT",
                         help="use UDP ports PORT..PORT+5 on 127.0.0.1 (default: free ones found at start)")
+    parser.add_argument("--gcs-port", type=int, default=GCS_PORT, metavar="PORT",
+                        help=f"the simulator streams each vehicle's ground-station link to this port, as PX4 "
+                             f"SITL does (default {GCS_PORT}: QGroundControl shows the demo; 0: off)")
     parser.add_argument("--duration", type=float, default=DEMO_DURATION_S, metavar="S",
                         help=f"formation flight time, s (default {DEMO_DURATION_S:g})")
 
@@ -79,12 +82,13 @@ def embedded_config() -> FlightConfig:
 
 def config_for_ports(config: FlightConfig, target_base_port: int, origin: GeodeticOrigin,
                      duration_s: float) -> FlightConfig:
-    """``config`` with vehicle i on ``udpin://127.0.0.1:target_base_port+i`` and ``origin``."""
+    """``config`` with vehicle i on ``udpin://127.0.0.1:target_base_port+i``, ``origin``, and a
+    formation flight of ``duration_s`` (the leader at rest from then on)."""
     vehicles = tuple(
         dataclasses.replace(v, url=f"udpin://{HOST}:{target_base_port + i}",
                             connection=parse_connection_url(f"udpin://{HOST}:{target_base_port + i}"))
         for i, v in enumerate(config.vehicles))
-    return dataclasses.replace(config, vehicles=vehicles, origin=origin, duration_s=duration_s)
+    return dataclasses.replace(with_duration(config, duration_s), vehicles=vehicles, origin=origin)
 
 
 _PR_SET_PDEATHSIG = 1
@@ -166,14 +170,14 @@ class SimulatorProcess:
 
 
 def simulator_argv(count: int, target_base_port: int, bind_base_port: int, positions: np.ndarray,
-                   home: GeodeticOrigin, lockstep_period_s: float | None) -> list[str]:
+                   home: GeodeticOrigin, lockstep_period_s: float | None, gcs_port: int = GCS_PORT) -> list[str]:
     """The command line of the built-in simulator for this demo: the paper's inner loop (24) + (27),
     since the demo compares the MAVLink flight with the pure simulation of the paper's model."""
     triples = ";".join(",".join(f"{v:g}" for v in p) for p in positions)
     argv = [sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", str(count), "--host", HOST,
             "--target-base-port", str(target_base_port), "--bind-base-port", str(bind_base_port),
             f"--initial-positions={triples}", f"--home={home.lat_deg},{home.lon_deg},{home.alt_m}",
-            "--physics-rate", str(PHYSICS_RATE_HZ), "--inner-loop", "paper"]
+            "--physics-rate", str(PHYSICS_RATE_HZ), "--inner-loop", "paper", "--gcs-port", str(gcs_port)]
     if lockstep_period_s is not None:
         argv += ["--lockstep", "--lockstep-period", f"{lockstep_period_s:g}", "--speed", f"{SPEED_OUTSIDE_LOCKSTEP:g}"]
     return argv
@@ -243,6 +247,8 @@ def run(args: argparse.Namespace) -> int:
     from ftf_offboard.supervisor.cli import fly, new_run_dir, report
     from ftf_offboard.supervisor.flight import fleet_limits
 
+    if not 0 <= args.gcs_port <= 65535:
+        raise UsageError(f"--gcs-port: expected a UDP port 1-65535, or 0 for none, got {args.gcs_port}")
     if not args.duration > 0:
         raise UsageError(f"--duration: expected seconds > 0, got {args.duration:g}")
     base_config = embedded_config()
@@ -259,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
     run_dir = args.out if args.out is not None else new_run_dir(Path("runs"), prefix="demo-")
     period = 1.0 / config.control_rate_hz
     argv = simulator_argv(count, target_port, bind_port, PAPER_INITIAL_POSITIONS_M, home,
-                          None if args.realtime else period)
+                          None if args.realtime else period, args.gcs_port)
     print(f"demo: the paper's Section 4, {count} vehicles over MAVLink on {HOST}:{target_port}-"
           f"{target_port + count - 1}, {'real time' if args.realtime else 'lockstep'}; logs in {run_dir}", flush=True)
     started = time.monotonic()

@@ -15,6 +15,8 @@ from ftf_offboard.errors import UsageError
 LOOPBACK = "127.0.0.1"
 PX4_FIXED_PORTS = range(14540, 14551)
 """PX4 SITL's offboard API ports 14540–14549 and the ground-station port 14550."""
+GCS_PORT = 14550
+"""PX4 SITL's ground-station link: every instance streams to it, QGroundControl and MAVProxy listen there."""
 _SEARCH_RANGE = (20000, 60000)
 """Where blocks are drawn from: above the registered well-known services, below the kernel's
 usual ephemeral range."""

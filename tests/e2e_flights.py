@@ -55,7 +55,7 @@ def start_simulator(children: Any, target_base_port: int, bind_base_port: int, *
     ``signing_key``: 64 hex digits, the vehicles sign and check MAVLink 2 signatures."""
     child = children.ftf_offboard(
         "sim", "--count", "3", "--target-base-port", str(target_base_port), "--bind-base-port",
-        str(bind_base_port), f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02",
+        str(bind_base_port), "--gcs-port", "0", f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02",
         "--speed", str(SPEED_OUTSIDE_LOCKSTEP), "--inner-loop", "paper",
         *(["--single-target-port"] if one_port else []),
         *(["--signing-key", signing_key] if signing_key else []))

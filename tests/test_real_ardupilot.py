@@ -367,7 +367,7 @@ def test_a_mixed_fleet_of_real_ardupilot_and_a_builtin_px4_vehicle(fleet: Fleet,
     config.write_text(text)
     lat, lon = HOME_LAT_DEG, HOME_LON_DEG + fleet.first * SPACING_M / (111320 * math.cos(math.radians(HOME_LAT_DEG)))
     sim = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", "1", "--target-base-port",
-                            str(vehicle_port), "--bind-base-port", str(bind_port), "--sysid-base", "200",
+                            str(vehicle_port), "--bind-base-port", str(bind_port), "--sysid-base", "200", "--gcs-port", "0",
                             "--home", f"{lat:.9f},{lon:.9f},488", "--initial-positions", "6,0,0"],
                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:

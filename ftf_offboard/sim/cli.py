@@ -16,6 +16,7 @@ from ftf_offboard.errors import UsageError
 from ftf_offboard.frames import PX4_SITL_HOME, GeodeticOrigin
 from ftf_offboard.sim.estimator import ESTIMATOR_ERRORS
 from ftf_offboard.sim.fleet import INNER_LOOP_PX4, INNER_LOOPS
+from ftf_offboard.ports import GCS_PORT
 from ftf_offboard.sim.swarm import Swarm, SwarmOptions
 
 
@@ -29,8 +30,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="every vehicle sends to --target-base-port (as PX4 does from instance 10 on)")
     parser.add_argument("--bind-base-port", type=int, default=14580,
                         help="vehicle i binds this port + i (default 14580)")
-    parser.add_argument("--gcs-port", type=int, default=None,
-                        help="also stream to this ground-station port (QGroundControl: 14550)")
+    parser.add_argument("--gcs-port", type=int, default=GCS_PORT, metavar="PORT",
+                        help=f"each vehicle also streams its ground-station link to this port, as PX4 SITL "
+                             f"does (default {GCS_PORT}, where QGroundControl and MAVProxy listen; 0: off)")
     parser.add_argument("--sysid-base", type=int, default=1, help="system id of vehicle 0 (default 1)")
     parser.add_argument("--initial-positions", default=None, metavar="X,Y,Z;X,Y,Z",
                         help="start points in the world ENU frame, m, one triple per vehicle")
@@ -107,7 +109,7 @@ def options_from_args(args: argparse.Namespace) -> SwarmOptions:
     """The :class:`SwarmOptions` the command line asks for (validated; UsageError if bad)."""
     options = SwarmOptions(
         count=args.count, host=args.host, target_base_port=args.target_base_port,
-        single_target_port=args.single_target_port, bind_base_port=args.bind_base_port, gcs_port=args.gcs_port,
+        single_target_port=args.single_target_port, bind_base_port=args.bind_base_port, gcs_port=args.gcs_port or None,
         system_id_base=args.sysid_base, initial_positions_enu=_positions(args.initial_positions),
         home=_home(args.home),
         speed=args.speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,

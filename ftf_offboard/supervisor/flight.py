@@ -400,7 +400,9 @@ class Flight:
         self.logs.csv.write_tick(now, phase, identities, numbers[logged], statuses)
         error_max = None
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
-            self._history.add(sequencer.formation_time(now), plan.vehicles, setpoints.errors)
+            tau = sequencer.formation_time(now)
+            if self.config.duration_s is None or tau <= self.config.duration_s:  # not the settle at rest
+                self._history.add(tau, plan.vehicles, setpoints.errors)
             error_max = float(np.linalg.norm(setpoints.errors, axis=1).max())
         self._last_error_m = error_max
         events = sequencer.record.events
