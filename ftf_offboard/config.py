@@ -63,11 +63,17 @@ LEADER_KEYS: dict[str, tuple[str, ...]] = {
 """Each leader ``kind`` and the keys it takes besides ``kind``."""
 LEADER_KINDS = tuple(LEADER_KEYS)
 SHAPE_KEYS: dict[str, tuple[str, ...]] = {
-    "polygon": ("radius_m", "spacing_m", "first_angle_deg"),
-    "line": ("spacing_m", "heading_deg"),
-    "grid": ("spacing_m", "heading_deg", "columns"),
+    "polygon": ("radius_m", "spacing_m", "first_vertex_bearing_deg"),
+    "line": ("spacing_m", "rows_heading_deg"),
+    "grid": ("spacing_m", "rows_heading_deg", "columns"),
 }
 """Each formation ``shape`` and the keys it takes besides ``shape``."""
+RENAMED_SHAPE_ANGLES = {
+    "first_angle_deg": ("first_vertex_bearing_deg", "a compass bearing from the centre"),
+    "heading_deg": ("rows_heading_deg", "a compass heading of the line or the rows"),
+}
+"""``[formation]`` angles that were degrees from East counter-clockwise, and the compass-degree
+keys (0 North, clockwise, as every key named heading) that replace them."""
 TOPOLOGIES = ("path", "ring", "complete")
 TOP_LEVEL_TABLES = (
     "mission", "origin", "vehicles", "formation", "leader", "control", "safety", "failsafe", "mqtt",
@@ -580,17 +586,22 @@ def _offsets(formation: Table, names: tuple[str, ...]) -> tuple[np.ndarray, str]
         expected = f"shape = one of {', '.join(SHAPES)}, or a [formation.offsets] table"
         raise formation.error("shape", f"missing field: expected {expected}")
     shape = formation.string("shape", choices=SHAPES)
+    for old, (new, what) in RENAMED_SHAPE_ANGLES.items():
+        if old in formation:
+            value = formation.number(old, within=ANGLE_RANGE)
+            raise formation.error(old, f"angles from East counter-clockwise are gone: use {new}, {what} "
+                                       f"(0 North, 90 East), here {new} = {(90.0 - value) % 360.0:g}")
     spacing_m = formation.optional_number("spacing_m", SIZE_RANGE)
     radius_m = formation.optional_number("radius_m", SIZE_RANGE) if shape == "polygon" else None
-    first_angle_deg = formation.number("first_angle_deg", 90.0, ANGLE_RANGE) if shape == "polygon" else 90.0
-    heading_deg = formation.number("heading_deg", 0.0, ANGLE_RANGE) if shape in ("line", "grid") else 0.0
+    bearing_deg = formation.number("first_vertex_bearing_deg", 0.0, ANGLE_RANGE) if shape == "polygon" else 0.0
+    rows_deg = formation.number("rows_heading_deg", 90.0, ANGLE_RANGE) if shape in ("line", "grid") else 90.0
     columns = formation.optional_integer("columns", Range(1, None)) if shape == "grid" else None
     if spacing_m is None and radius_m is None:
         needed = "radius_m or spacing_m" if shape == "polygon" else "spacing_m"
         raise formation.error(needed.split()[0], f"missing field: a {shape} needs {needed}")
     offsets = shape_offsets(
         shape, count, spacing_m=spacing_m, radius_m=radius_m, columns=columns,
-        first_angle_rad=math.radians(first_angle_deg), heading_rad=math.radians(heading_deg),
+        first_angle_rad=math.radians(90.0 - bearing_deg), heading_rad=math.radians(90.0 - rows_deg),
     )
     return offsets, shape
 

@@ -215,6 +215,16 @@ BAD_CONFIGS = [
      "leader.center: expected an array of 3 numbers [x, y, z], got an array of 2"),
     ("leader outside the geofence", _append("[safety]\ngeofence_max_m = [4.0, 100.0, 50.0]"),
      "leader: the formation leaves safety's geofence at t = "),
+    ("old polygon angle from East", _replace("radius_m = 1.0\n", "radius_m = 1.0\nfirst_angle_deg = 30.0\n"),
+     "formation.first_angle_deg: angles from East counter-clockwise are gone: use first_vertex_bearing_deg, "
+     "a compass bearing from the centre (0 North, 90 East), here first_vertex_bearing_deg = 60"),
+    ("old rows angle from East", _replace('shape = "polygon"\nradius_m = 1.0\n', 'shape = "grid"\nspacing_m = 2.0\nheading_deg = 0.0\n'),
+     "formation.heading_deg: angles from East counter-clockwise are gone: use rows_heading_deg, "
+     "a compass heading of the line or the rows (0 North, 90 East), here rows_heading_deg = 90"),
+    ("bad separation action", _append('[safety]\nseparation_action = "ignore"'), "safety.separation_action: "),
+    ("negative settle time", _replace("duration_s = 30.0\n", "duration_s = 30.0\nsettle_s = -1.0\n"), "mission.settle_s: "),
+    ("ramp on a hold leader", _replace('kind = "circle"\ncenter = [0.0, 0.0, 5.0]\nradius_m = 5.0\nangular_rate_rad_s = -0.2\nphase_deg = 90.0\n',
+                                       'kind = "hold"\nposition = [0.0, 0.0, 5.0]\nramp_s = 1.0\n'), "leader.ramp_s: "),
     ("leader too fast", _append("[safety]\nmax_speed_mps = 0.5"),
      "leader: the leader moves at 0.545 m/s at t = 1.0 s, above safety.max_speed_mps = 0.5"),
     ("leader beyond the acceleration limits", _replace("angular_rate_rad_s = -0.2", "angular_rate_rad_s = -1.5"),
@@ -429,3 +439,25 @@ def test_no_number_is_silently_accepted_at_an_absurd_magnitude(ports: dict[str, 
             check_plan_fits_safety(parse_config(document, "huge.toml"))
         message = str(raised.value)
         assert message.startswith("huge.toml: ") and "\n" not in message, (path, message)
+
+
+def test_compass_shape_angles_give_the_old_offsets(tmp_path: Path, ports: dict[str, int]) -> None:
+    """first_vertex_bearing_deg 0 is the paper's triangle (37), first vehicle due North; rows
+    heading North put a line's vehicles from South to North."""
+    config = load_config(write(tmp_path, base_text(ports).replace("radius_m = 1.0\n", "radius_m = 1.0\nfirst_vertex_bearing_deg = 0.0\n", 1)))
+    np.testing.assert_allclose(config.offsets, [[0.0, 1.0, 0.0], [-math.sqrt(3) / 2, -0.5, 0.0], [math.sqrt(3) / 2, -0.5, 0.0]], atol=1e-12)
+    east = load_config(write(tmp_path, base_text(ports).replace("radius_m = 1.0\n", "first_vertex_bearing_deg = 90.0\nradius_m = 1.0\n", 1)))
+    np.testing.assert_allclose(east.offsets[0], [1.0, 0.0, 0.0], atol=1e-12)
+    line = load_config(write(tmp_path, base_text(ports).replace('shape = "polygon"\nradius_m = 1.0\n', 'shape = "line"\nspacing_m = 2.0\nrows_heading_deg = 0.0\n', 1)))
+    np.testing.assert_allclose(line.offsets[:, :2], [[0.0, -2.0], [0.0, 0.0], [0.0, 2.0]], atol=1e-12)
+
+
+def test_the_safety_start_and_end_keys_and_their_defaults(tmp_path: Path, ports: dict[str, int]) -> None:
+    config = load_config(write(tmp_path, base_text(ports)))
+    assert config.assign_slots is True and config.settle_s == 2.0 and config.rest_speed_mps == 0.2
+    assert config.safety.min_separation_m == 1.0 and config.safety.separation_action == "land"
+    assert config.yaw.max_rate_rad_s == pytest.approx(math.radians(45.0))
+    np.testing.assert_allclose(config.leader.sample(0.0)[1], 0.0)  # the circle starts at rest
+    np.testing.assert_allclose(config.leader.sample(30.0)[1], 0.0)  # and is at rest at the mission's end
+    raw = load_config(write(tmp_path, base_text(ports).replace("phase_deg = 90.0\n", "phase_deg = 90.0\nramp_s = 0.0\n", 1)))
+    np.testing.assert_allclose(np.linalg.norm(raw.leader.sample(0.0)[1]), 1.0)  # the paper's (38): full speed
