@@ -245,7 +245,7 @@ class WaypointTrajectory:
         return a + s * chord, chord * ds / segment_s, chord * dds / segment_s**2
 
 
-def _ramp_rate(u: float) -> tuple[float, float, float]:
+def ramp_rate(u: float) -> tuple[float, float, float]:
     """The time warp's rate r(u) = 10u³ − 15u⁴ + 6u⁵ on u ∈ [0, 1] (0 → 1 with zero slope and
     curvature at both ends), its integral R(u) = ∫₀ᵘ r and its derivative r'(u)."""
     u = min(max(u, 0.0), 1.0)
@@ -261,7 +261,7 @@ class RampedTrajectory:
 
     p_d(t) = p_inner(s(t)), ṗ_d = ṗ_inner(s)·ṡ, p̈_d = p̈_inner(s)·ṡ² + ṗ_inner(s)·s̈, with
     ṡ(t) = r(t/T) rising from 0 to 1 over the first ``ramp_s`` = T seconds (r the quintic of
-    :func:`_ramp_rate`), 1 in between, and falling back to 0 over the last T seconds before
+    :func:`ramp_rate`), 1 in between, and falling back to 0 over the last T seconds before
     ``end_s``. The path is the inner one; only the speed along it ramps. ṡ, s̈ and the jerk's
     factor s⃛ are continuous and bounded (|s̈| ≤ 15/(8T), |s⃛| ≤ 10/(√3 T²)), so a leader of speed
     v starts with acceleration at most 15v/(8T) and no velocity step. Over a ramp the inner
@@ -298,7 +298,7 @@ class RampedTrajectory:
         if t <= 0.0:
             return 0.0, 0.0, 0.0
         if t < ramp:
-            rate, integral, slope = _ramp_rate(t / ramp)
+            rate, integral, slope = ramp_rate(t / ramp)
             return ramp * integral, rate, slope / ramp
         inner_end = None if self.end_s is None else self.end_s - ramp
         if inner_end is None or t <= self.end_s - ramp:
@@ -306,7 +306,7 @@ class RampedTrajectory:
         if t >= self.end_s:
             return inner_end, 0.0, 0.0
         u = (self.end_s - t) / ramp
-        rate, integral, slope = _ramp_rate(u)
+        rate, integral, slope = ramp_rate(u)
         return inner_end - ramp * integral, rate, -slope / ramp
 
     def sample(self, t: float) -> Sample:

@@ -47,18 +47,20 @@ def write_config(directory: Path, target_base_port: int, *, duration_s: float, l
 
 
 def start_simulator(children: Any, target_base_port: int, bind_base_port: int, *, one_port: bool = False,
-                    signing_key: str | None = None) -> Any:
+                    signing_key: str | None = None, params: tuple[str, ...] = ()) -> Any:
     """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz (and 4× real time while
     nothing streams), the paper's inner loop (these flights check the paper's law end to end,
     so the vehicle flies the attitude law (27) the law assumes); returns once it is bound.
     ``one_port``: every vehicle sends to ``target_base_port`` (PX4 instances beyond 10 do).
-    ``signing_key``: 64 hex digits, the vehicles sign and check MAVLink 2 signatures."""
+    ``signing_key``: 64 hex digits, the vehicles sign and check MAVLink 2 signatures.
+    ``params``: ``NAME=VALUE`` parameters set on every vehicle."""
     child = children.ftf_offboard(
         "sim", "--count", "3", "--target-base-port", str(target_base_port), "--bind-base-port",
         str(bind_base_port), "--gcs-port", "0", f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02",
         "--speed", str(SPEED_OUTSIDE_LOCKSTEP), "--inner-loop", "paper",
         *(["--single-target-port"] if one_port else []),
-        *(["--signing-key", signing_key] if signing_key else []))
+        *(["--signing-key", signing_key] if signing_key else []),
+        *(argument for param in params for argument in ("--param", param)))
     line = child.stdout.readline()
     assert line.startswith("ready:"), (line, child.stderr.read() if child.poll() is not None else "")
     return child

@@ -10,11 +10,22 @@ from pathlib import Path
 from typing import Any
 
 import aiomqtt
+import numpy as np
 import pytest
 
 from ftf_offboard.ports import free_udp_port_block
 from tests.conftest import start_mosquitto
-from e2e_flights import finish, in_formation, run_summary, start_flight, start_simulator, wait_for_rows, write_config
+from e2e_flights import (
+    INITIAL_POSITIONS,
+    csv_rows,
+    finish,
+    in_formation,
+    run_summary,
+    start_flight,
+    start_simulator,
+    wait_for_rows,
+    write_config,
+)
 from ftf_offboard.bus import Topics, decode_state
 
 pytestmark = pytest.mark.timeout(300)
@@ -144,3 +155,73 @@ def test_an_operator_command_is_not_a_failure_and_exits_0(children: Any, mosquit
     for name, vehicle in summary["vehicles"].items():
         assert vehicle["reason"] == "disarmed", (name, vehicle)
     assert code == 0, stderr[-2000:]
+
+
+def test_hold_resume_and_return_to_launch_over_mqtt(children: Any, mosquitto_broker: tuple[str, int],
+                                                    tmp_path: Path) -> None:
+    """``hold`` brings the leader to rest on its path and the formation hovers there; ``resume``
+    moves it on; ``rtl`` sends each vehicle to its own home, where it lands (exit 0). The states
+    carry the geodetic position and the compass heading; ``in_formation`` is empty until the
+    formation phase."""
+    host, port = mosquitto_broker
+    base = free_udp_port_block(6)
+    start_simulator(children, base, base + 3, params=("RTL_RETURN_ALT=2.5",))
+    config = write_config(tmp_path, base, duration_s=120.0, leader_altitude_m=2.0, mqtt=(host, port, "ops"))
+    run_dir = tmp_path / "run"
+    flight = start_flight(children, config, run_dir)
+    topics = Topics("ops")
+    statuses: list[dict[str, Any]] = []
+    states: list[dict[str, Any]] = []
+
+    async def operator() -> None:
+        async with aiomqtt.Client(host, port) as client:
+            await client.subscribe(topics.all_states)
+            await client.subscribe(topics.status)
+            sent: list[str] = []
+            async with asyncio.timeout(WAIT_S):
+                async for message in client.messages:
+                    data = json.loads(message.payload)  # type: ignore[arg-type]
+                    if message.topic.value != topics.status:
+                        states.append(data)
+                        continue
+                    statuses.append(data)
+                    formation_s = [s["t"] for s in statuses if s["phase"] == "formation"]
+                    if not formation_s:
+                        continue
+                    flown = data["t"] - formation_s[0]
+                    for command, at_s in (("hold", 6.0), ("resume", 14.0), ("rtl", 20.0)):
+                        if command not in sent and flown >= at_s:
+                            await client.publish(topics.commands, json.dumps({"command": command}).encode(), qos=1)
+                            sent.append(command)
+                    if data["phase"] == "done":
+                        return
+
+    asyncio.run(operator())
+    code, stderr = finish(flight)
+    summary = run_summary(run_dir)
+    assert code == 0, stderr[-2000:]
+    events = summary["events"]
+    assert any("holding" in e for e in events) and any("resuming" in e for e in events), events
+    rows = [r for r in csv_rows(run_dir) if r["vehicle"] == "uav1" and r["phase"] == "formation"]
+    times = np.array([float(r["time_s"]) for r in rows])
+    leader = np.array([[float(r[f"leader_{k}_m"]) for k in "xy"] for r in rows])
+    hold_s = float(next(e.split(" s:")[0] for e in events if "holding" in e))
+    resume_s = float(next(e.split(" s:")[0] for e in events if "resuming" in e))
+    held = (times > hold_s + 2.1) & (times < resume_s)
+    assert held.sum() > 50
+    assert np.ptp(leader[held], axis=0).max() < 1e-6  # at rest on its path while holding
+    steps = np.linalg.norm(np.diff(leader, axis=0), axis=1) / np.diff(times)
+    assert steps.max() < 1.05  # no jump in the leader, however the hold ramps (1 m/s leader)
+    assert steps[times[1:] > resume_s + 2.5].min() > 0.9  # moving again after the resume
+    starts = np.array([[float(v) for v in p.split(",")] for p in INITIAL_POSITIONS.split(";")])
+    for name, home in zip(("uav1", "uav2", "uav3"), starts):
+        vehicle = summary["vehicles"][name]
+        assert vehicle["reason"] == "disarmed", (name, vehicle)
+        last = [r for r in csv_rows(run_dir) if r["vehicle"] == name][-1]
+        assert np.hypot(float(last["x_m"]) - home[0], float(last["y_m"]) - home[1]) < 0.5, (name, last)
+    assert all(s["in_formation"] == [] for s in statuses if s["phase"] in ("takeoff", "land", "done"))
+    assert any(s["phase"] == "formation" and len(s["in_formation"]) == 3 for s in statuses)
+    flying = [s for s in states if s["armed"]]
+    assert flying and all({"lat_deg", "lon_deg", "alt_m", "heading_deg"} <= set(s) for s in flying)
+    assert all(abs(s["heading_deg"] - (90.0 - np.degrees(s["yaw"])) % 360.0) < 1e-2 for s in flying)
+    assert all(abs(s["lat_deg"] - 47.397742) < 1e-3 for s in flying)

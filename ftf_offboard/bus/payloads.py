@@ -10,9 +10,13 @@ from typing import Any
 
 import numpy as np
 
-COMMANDS = ("land", "leave")
+COMMANDS = ("land", "leave", "hold", "resume", "rtl")
 """Commands the supervisor takes: ``land`` (every vehicle, or the one named) and ``leave`` (the
-named vehicle leaves the formation and lands; the others regroup on the leader)."""
+named vehicle leaves the formation and lands; the others regroup on the leader); ``hold`` (the
+leader slows to rest on its path, the formation hovers there, the mission clock stops) and
+``resume``; ``rtl`` (every vehicle, or the one named, returns to its own home and lands there)."""
+FORMATION_COMMANDS = ("hold", "resume")
+"""Commands for the whole formation, which name no vehicle."""
 
 MAX_PAYLOAD_BYTES = 4096
 """Larger payloads are refused unread (a state is about 150 bytes)."""
@@ -39,7 +43,11 @@ class VehicleStatePayload:
         yaw_rad: heading in ENU (from East, counter-clockwise), radians.
         mode: flight mode label as the autopilot reports it (``OFFBOARD``, ``AUTO.LAND``…).
         armed: armed state.
-        in_formation: whether the vehicle is currently flown by the consensus law.
+        in_formation: whether the vehicle is currently flown by the consensus law in the
+            formation phase (not during the takeoff, not landing).
+        geodetic: (lat °, lon °, alt m AMSL) of its latest GLOBAL_POSITION_INT, or None.
+        battery_pct: remaining battery of its SYS_STATUS, %, or None when unknown.
+        link_loss: fraction of its frames lost over the link-quality window, or None.
     """
 
     name: str
@@ -50,6 +58,9 @@ class VehicleStatePayload:
     mode: str = ""
     armed: bool = False
     in_formation: bool = True
+    geodetic: tuple[float, float, float] | None = None
+    battery_pct: float | None = None
+    link_loss: float | None = None
 
 
 @dataclass(frozen=True)
@@ -149,9 +160,15 @@ def encode_state(state: VehicleStatePayload) -> bytes:
             "p": [round(float(x), 6) for x in state.position_enu],
             "v": [round(float(x), 6) for x in state.velocity_enu],
             "yaw": round(float(state.yaw_rad), 6),
+            "heading_deg": round(math.degrees(math.pi / 2 - float(state.yaw_rad)) % 360.0, 3),
             "mode": state.mode,
             "armed": bool(state.armed),
             "in_formation": bool(state.in_formation),
+            **({} if state.geodetic is None else {"lat_deg": round(state.geodetic[0], 9),
+                                                 "lon_deg": round(state.geodetic[1], 9),
+                                                 "alt_m": round(state.geodetic[2], 3)}),
+            **({} if state.battery_pct is None else {"battery_pct": round(state.battery_pct, 1)}),
+            **({} if state.link_loss is None else {"link_loss": round(state.link_loss, 4)}),
         },
         separators=(",", ":"),
     ).encode()
@@ -181,6 +198,8 @@ def decode_command(topic: str, payload: bytes | bytearray | str, vehicles: tuple
     vehicle = _field(topic, data, "vehicle", str, required=False)
     if command == "leave" and vehicle is None:
         raise PayloadError(f"mqtt {topic}: command 'leave' needs field 'vehicle'")
+    if command in FORMATION_COMMANDS and vehicle is not None:
+        raise PayloadError(f"mqtt {topic}: command {command!r} is for the whole formation: no field 'vehicle'")
     if vehicle is not None and vehicles is not None and vehicle not in vehicles:
         raise PayloadError(f"mqtt {topic}: field 'vehicle' names no vehicle of this formation: {vehicle!r}")
     unknown = set(data) - {"command", "vehicle"}

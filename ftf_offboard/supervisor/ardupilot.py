@@ -146,6 +146,10 @@ class ArduPilotAutopilot:
         """Mode LAND: descend where it is, disarm after touchdown."""
         return _set_mode(CopterMode.LAND)
 
+    def return_command(self) -> CommandLong:
+        """Mode RTL: climb to RTL_ALT, fly home, land, disarm."""
+        return _set_mode(CopterMode.RTL)
+
     def attitude_target_thrust(self, thrust_normalized: float) -> tuple[int, float]:
         """With GUID_OPTIONS bit 3 (checked before flying) ``thrust`` is collective thrust 0..1."""
         return ATTITUDE_TARGET_IGNORE_BODY_RATES, thrust_normalized

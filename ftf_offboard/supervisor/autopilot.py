@@ -28,6 +28,7 @@ from typing import Protocol
 from ftf_offboard.mavlink import px4
 from ftf_offboard.mavlink.px4 import Px4Mode
 
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -111,6 +112,10 @@ class Autopilot(Protocol):
         """Land where the vehicle is, and disarm on the ground."""
         ...
 
+    def return_command(self) -> CommandLong:
+        """Return to the vehicle's own home (launch point), land there, disarm."""
+        ...
+
     def attitude_target_thrust(self, thrust_normalized: float) -> tuple[int, float]:
         """(type_mask, thrust field) of a SET_ATTITUDE_TARGET carrying a collective thrust of
         ``thrust_normalized`` (0..1, hover at the vehicle's hover_thrust)."""
@@ -174,6 +179,10 @@ class Px4Autopilot:
     def land_command(self) -> CommandLong:
         """NAV_LAND with every parameter unset: land here (AUTO.LAND), disarm on touchdown."""
         return CommandLong(MAV_CMD_NAV_LAND, (_UNSET,) * 7)
+
+    def return_command(self) -> CommandLong:
+        """NAV_RETURN_TO_LAUNCH (AUTO.RTL): climb to RTL_RETURN_ALT, fly home, land, disarm."""
+        return CommandLong(MAV_CMD_NAV_RETURN_TO_LAUNCH, (0.0,) * 7)
 
     def attitude_target_thrust(self, thrust_normalized: float) -> tuple[int, float]:
         """PX4 reads ``thrust`` as collective thrust 0..1 along body −z (FRD)."""

@@ -47,7 +47,10 @@ class FleetSnapshot:
         yaw_enu: ``(n,)`` radians.
         modes: flight mode labels as each autopilot reports them.
         armed: ``(n,)`` booleans.
-        in_formation: ``(n,)`` booleans, True while the consensus law flies the vehicle.
+        in_formation: ``(n,)`` booleans, True while the consensus law flies the vehicle in the
+            formation phase (not during the takeoff, not once it lands).
+        geodetic: ``(n, 3)`` lat °, lon °, alt m AMSL of each latest GLOBAL_POSITION_INT (NaN: none).
+        battery_pct: ``(n,)`` remaining battery, % (NaN: unknown).
         formation_error_m: max_i ‖e_i‖ over the vehicles in formation, or None outside it.
         link_loss: see the field.
     """
@@ -62,6 +65,8 @@ class FleetSnapshot:
     armed: np.ndarray
     in_formation: np.ndarray
     formation_error_m: float | None
+    geodetic: np.ndarray | None = None
+    battery_pct: np.ndarray | None = None
     link_loss: dict[str, float | None] | None = None
     """Per vehicle name, the fraction of its frames lost over the link-quality window."""
 
@@ -137,6 +142,9 @@ class SupervisorBus:
                         mode=snap.modes[i],
                         armed=bool(snap.armed[i]),
                         in_formation=bool(snap.in_formation[i]),
+                        geodetic=_finite_triple(snap.geodetic, i),
+                        battery_pct=_finite(snap.battery_pct, i),
+                        link_loss=None if snap.link_loss is None else snap.link_loss.get(name),
                     )
                 )
             members = [n for n, flying in zip(snap.names, snap.in_formation) if flying]
@@ -159,11 +167,21 @@ class SupervisorBus:
                 log.warning("mqtt command %s not applied (%s: %s)", command, type(error).__name__, error)
 
 
+def _finite(values: np.ndarray | None, i: int) -> float | None:
+    return None if values is None or not np.isfinite(values[i]) else float(values[i])
+
+
+def _finite_triple(values: np.ndarray | None, i: int) -> tuple[float, float, float] | None:
+    if values is None or not np.all(np.isfinite(values[i])):
+        return None
+    return float(values[i, 0]), float(values[i, 1]), float(values[i, 2])
+
+
 def fleet_snapshot(now_s: float, state: FleetState, sequencer: Sequencer, names: list[str],
                    formation_error_m: float | None,
                    link_loss: dict[str, float | None] | None = None) -> FleetSnapshot:
     """The snapshot of the flight at ``now_s``, from the supervisor's state cache."""
-    from ftf_offboard.supervisor.sequencer import Role  # noqa: PLC0415 - avoids an import cycle
+    from ftf_offboard.supervisor.sequencer import Phase, Role  # noqa: PLC0415 - avoids an import cycle
 
     return FleetSnapshot(
         time_s=now_s,
@@ -174,8 +192,11 @@ def fleet_snapshot(now_s: float, state: FleetState, sequencer: Sequencer, names:
         yaw_enu=state.euler_enu()[:, 2],
         modes=[mode.label if mode is not None else "" for mode in state.modes],
         armed=state.armed(),
-        in_formation=np.array([track.role is Role.COMMANDED for track in sequencer.tracks]),
+        in_formation=np.array([track.role is Role.COMMANDED and sequencer.phase is Phase.FORMATION
+                               for track in sequencer.tracks]),
         formation_error_m=formation_error_m,
+        geodetic=state.global_position,
+        battery_pct=state.battery_pct,
         link_loss=link_loss,
     )
 
@@ -185,7 +206,15 @@ def apply_command(command: CommandPayload, sequencer: Sequencer, names: list[str
 
     ``land`` without a vehicle lands the formation; ``land`` or ``leave`` naming a vehicle
     takes that one out of the formation and lands it while the others regroup on the leader.
+    ``hold`` and ``resume`` stop and restart the leader; ``rtl`` sends every vehicle (or the one
+    named) to its own home to land there.
     """
+    if command.command in ("hold", "resume"):
+        sequencer.request_hold(command.command == "hold")
+        return
+    if command.command == "rtl":
+        sequencer.request_return(None if command.vehicle is None else names.index(command.vehicle))
+        return
     if command.vehicle is None:
         sequencer.request_stop(f"mqtt: {command.command}")
         return

@@ -45,6 +45,7 @@ from ftf_offboard.supervisor.autopilot import (
     FlightMode,
 )
 from ftf_offboard.supervisor.controller import Formation, tracking_formation
+from ftf_offboard.supervisor.leader_clock import LeaderClock
 from ftf_offboard.supervisor.links import Links
 from ftf_offboard.supervisor.parameters import ParameterSetup
 from ftf_offboard.supervisor.state import FleetState
@@ -74,6 +75,9 @@ TAKEOFF_YAW_TOLERANCE_RAD = 0.05
 pitch for ψ_d, so a vehicle still turning would push its thrust the wrong way."""
 TAKEOFF_SETTLE_TIMEOUT_S = 10.0
 """The formation starts at most this long after the takeoff reference stopped, seconds."""
+HOLD_RAMP_S = 2.0
+"""An operator's hold brings the leader to rest on its path over this long, and a resume back to
+speed (:mod:`~ftf_offboard.supervisor.leader_clock`), seconds."""
 SETTLE_TIMEOUT_S = 10.0
 """At the mission's end, the longest wait beyond ``settle_s`` for every vehicle to come to rest
 before landing anyway (the event says how fast they still were), seconds."""
@@ -126,6 +130,8 @@ class VehicleTrack:
     seen_land: bool = False
     last_command_s: float = -math.inf
     reason: str = ""
+    returning: bool = False
+    """Told to return to its home and land there (RTL) rather than to land where it is."""
 
 
 LeaderSample = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -204,6 +210,9 @@ class Sequencer:
         self.offsets = np.array(config.offsets, dtype=float)
         """Δ_i each vehicle flies: the configured ones, reordered by the slot assignment."""
         self._too_close: set[tuple[int, int]] = set()
+        self._leader_clock: LeaderClock | None = None
+        self._return_requests: list[int | None] = []
+        self._hold_requests: list[bool] = []
         self._settle_start_s: float | None = None
         self._leave_requests: list[tuple[int, str]] = []
         self._formation_gate = formation_gate
@@ -221,6 +230,40 @@ class Sequencer:
         """Take one vehicle out of the formation and land it (an operator's command); the
         others regroup on the leader as after a link loss. Acted on at the next tick."""
         self._leave_requests.append((vehicle, reason))
+
+    def request_hold(self, hold: bool) -> None:
+        """An operator's hold (the leader slows to rest on its path and the formation hovers
+        there; the mission's clock stops) or resume; acted on at the next formation tick."""
+        self._hold_requests.append(hold)
+
+    def request_return(self, vehicle: int | None) -> None:
+        """Send ``vehicle`` (None: every vehicle we command) to its own home, to land there
+        (the autopilot's return-to-launch); the others regroup. Acted on at the next tick."""
+        self._return_requests.append(vehicle)
+
+    def _serve_return_requests(self, now_s: float) -> None:
+        requests, self._return_requests = self._return_requests, []
+        armed = self.state.armed()
+        for vehicle in requests:
+            chosen = range(len(self.tracks)) if vehicle is None else (vehicle,)
+            for i in chosen:
+                if self.tracks[i].role is Role.COMMANDED and armed[i]:
+                    self.tracks[i].returning = True
+                    self._land_vehicle(i, now_s, "mqtt: rtl")
+            if vehicle is None:
+                self.request_stop("mqtt: rtl")
+
+    def _serve_hold_requests(self, now_s: float) -> None:
+        requests, self._hold_requests = self._hold_requests, []
+        if self._leader_clock is None:
+            if requests:
+                self._event(f"{now_s:.2f} s: {'hold' if requests[-1] else 'resume'} ignored: not in formation")
+            return
+        for hold in requests:
+            if hold != self._leader_clock.holding:
+                (self._leader_clock.hold if hold else self._leader_clock.resume)(now_s)
+                self._event(f"{now_s:.2f} s: {'holding: the leader slows to rest' if hold else 'resuming'} "
+                            f"(over {HOLD_RAMP_S:g} s)")
 
     def _serve_leave_requests(self, now_s: float) -> None:
         requests, self._leave_requests = self._leave_requests, []
@@ -269,6 +312,7 @@ class Sequencer:
         self._watch_health(now_s)
         self._watch_safety(now_s)
         self._serve_leave_requests(now_s)
+        self._serve_return_requests(now_s)
         if self.stop_reason and self.phase not in (Phase.LAND, Phase.DONE):
             self._begin_landing(now_s)
         handler = {
@@ -332,7 +376,7 @@ class Sequencer:
                     self._leave(i, Role.PILOT, f"mode changed to {mode.label}, not by us (a pilot, a ground station or its own failsafe)", now_s)
             elif not mode.armed:
                 self._leave(i, Role.LANDED, "disarmed", now_s)
-            elif mode.mode is FlightMode.LAND:
+            elif mode.mode is FlightMode.LAND or (track.returning and mode.mode is FlightMode.RETURN):
                 track.seen_land = True
             elif track.seen_land or mode.mode is not FlightMode.EXTERNAL:
                 self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing", now_s)
@@ -566,6 +610,7 @@ class Sequencer:
 
     def _start_formation(self, start_s: float, now_s: float) -> None:
         self._assign_slots()
+        self._leader_clock = LeaderClock(start_s, HOLD_RAMP_S)
         self.record.formation_start_s = start_s
         self.record.formation_start_state = {
             "positions_enu_m": self.state.positions_enu().tolist(),
@@ -575,9 +620,9 @@ class Sequencer:
         self._enter(Phase.FORMATION, now_s)
 
     def formation_time(self, now_s: float) -> float:
-        """Leader time τ: seconds since the formation phase began (0 before it)."""
-        start = self.record.formation_start_s
-        return 0.0 if start is None else now_s - start
+        """Leader time τ: seconds of formation flight since the formation phase began, not
+        counting an operator's hold (0 before it)."""
+        return 0.0 if self._leader_clock is None else self._leader_clock.tau(now_s)
 
     def membership(self, now_s: float) -> failsafe.Membership:
         """The formation on the vehicles still commanded, recomputed when that set changes;
@@ -597,6 +642,7 @@ class Sequencer:
                 self._land_vehicle(int(i), now_s, "cut off from the leader")
 
     def _formation_step(self, now_s: float) -> TickPlan:
+        self._serve_hold_requests(now_s)
         tau = self.formation_time(now_s)
         duration = self.config.duration_s
         membership = self.membership(now_s)
@@ -607,9 +653,10 @@ class Sequencer:
         if membership.members.size == 0:
             self._fail("no vehicle left in the formation", now_s)
             return self._no_stream()
-        leader = self.config.leader
-        return TickPlan(membership.members, membership.formation, leader.sample(tau),
-                        lambda lead_s: leader.sample(tau + lead_s))
+        leader, clock = self.config.leader, self._leader_clock
+        assert clock is not None
+        return TickPlan(membership.members, membership.formation, clock.sample(leader, now_s),
+                        lambda lead_s: clock.sample(leader, now_s, lead_s))
 
     def _at_rest_to_land(self, held_s: float, members: np.ndarray, now_s: float) -> bool:
         """At the mission's end: True once the formation has held at the leader's last point for
@@ -639,7 +686,9 @@ class Sequencer:
 
     def _send_land(self, vehicle: int, now_s: float) -> None:
         if self._due(vehicle, now_s):
-            self.links.send_command(vehicle, self.state.autopilots[vehicle].land_command())
+            autopilot = self.state.autopilots[vehicle]
+            command = autopilot.return_command() if self.tracks[vehicle].returning else autopilot.land_command()
+            self.links.send_command(vehicle, command)
 
     def _begin_landing(self, now_s: float) -> None:
         armed = self.state.armed()

@@ -32,6 +32,7 @@ from ftf_offboard.supervisor.autopilot import Autopilot, VehicleMode
 from ftf_offboard.supervisor.clock import Clock
 
 MSG_HEARTBEAT = 0
+MSG_SYS_STATUS = 1
 MSG_PARAM_VALUE = 22
 MSG_ATTITUDE = 30
 MSG_LOCAL_POSITION_NED = 32
@@ -123,6 +124,8 @@ class FleetState:
         self.modes: list[VehicleMode | None] = [None] * n
         self.heartbeats = np.zeros(n, dtype=np.int64)
         self.landed_state = np.zeros(n, dtype=np.int64)
+        self.battery_pct = np.full(n, np.nan)
+        """Remaining battery of the latest SYS_STATUS, % (NaN: unknown, or the vehicle says −1)."""
         self.global_position = np.full((n, 3), np.nan)
         """lat (deg), lon (deg), alt AMSL (m) of the latest GLOBAL_POSITION_INT."""
         self.origin_enu = np.zeros((n, 3))
@@ -206,6 +209,9 @@ class FleetState:
             self._measure_origin(vehicle)
         elif message_id == MSG_EXTENDED_SYS_STATE:
             self.landed_state[vehicle] = message.landed_state  # type: ignore[attr-defined]
+        elif message_id == MSG_SYS_STATUS:
+            remaining = message.battery_remaining  # type: ignore[attr-defined]
+            self.battery_pct[vehicle] = float(remaining) if 0 <= remaining <= 100 else np.nan
         elif message_id == MSG_COMMAND_ACK:
             self.events[vehicle].acks[message.command] = message.result  # type: ignore[attr-defined]
         elif message_id == MSG_STATUSTEXT:
