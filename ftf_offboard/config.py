@@ -55,9 +55,10 @@ DISCONNECT_POLICIES = ("repin", "land")
 
 LEADER_KEYS: dict[str, tuple[str, ...]] = {
     "hold": ("position", "duration_s"),
-    "line": ("start", "velocity_mps", "duration_s", "ramp_s"),
-    "circle": ("center", "radius_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s"),
-    "lemniscate": ("center", "half_width_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s"),
+    "line": ("start", "velocity_mps", "duration_s", "ramp_s", "start_at_full_speed"),
+    "circle": ("center", "radius_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s", "start_at_full_speed"),
+    "lemniscate": ("center", "half_width_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s",
+                   "start_at_full_speed"),
     "waypoints": ("points", "speed_mps"),
 }
 """Each leader ``kind`` and the keys it takes besides ``kind``."""
@@ -359,8 +360,10 @@ def with_duration(config: FlightConfig, duration_s: float) -> FlightConfig:
     """``config`` flying ``duration_s`` seconds of formation (at most the leader's own), its
     leader brought to rest by then over the same ramp."""
     leader = config.leader
-    ramp_s, inner = (leader.ramp_s, leader.inner) if isinstance(leader, RampedTrajectory) else (0.0, leader)
-    leader = ramped(inner, ramp_s, duration_s)
+    if isinstance(leader, RampedTrajectory):
+        leader = ramped(leader.inner, leader.ramp_s, duration_s, leader.ramp_start)
+    else:
+        leader = ramped(leader, 0.0, duration_s)
     return dataclasses.replace(config, leader=leader, duration_s=min(
         d for d in (duration_s, leader.duration_s) if d is not None))
 
@@ -418,7 +421,7 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     graph = _graph(formation.table("graph", required=True), names)
     assign_slots = formation.boolean("assign_slots", True)
     formation.finish(_used_by_other_variants(SHAPE_KEYS, shape, "shape"))
-    leader, ramp_s = _leader(root.table("leader", required=True))
+    leader, ramp_s, ramp_start = _leader(root.table("leader", required=True))
     gains = _gains(control.table("gains"))
     scheme = control.string("scheme", "fixed_time", SCHEMES)
     rate_hz = control.number(
@@ -435,7 +438,7 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     mqtt_table = root.table("mqtt")
     mqtt = _mqtt(mqtt_table, Path(source).stem) if "mqtt" in root else None
 
-    leader = ramped(leader, ramp_s, mission_duration_s)
+    leader = ramped(leader, ramp_s, mission_duration_s, ramp_start)
     duration_s = min((d for d in (mission_duration_s, leader.duration_s) if d is not None), default=None)
     return FlightConfig(
         source=Path(source), vehicles=vehicles, graph=graph, offsets=offsets, formation_shape=shape,
@@ -667,13 +670,15 @@ def _edge_list(table: Table, index: dict[str, int]) -> list[tuple[int, int, floa
     return edges
 
 
-def _leader(table: Table) -> tuple[Trajectory, float]:
+def _leader(table: Table) -> tuple[Trajectory, float, bool]:
     """``[leader]``: ``kind`` and that kind's parameters (docs/config.md), and the seconds its
     speed ramps over at the start and the end (``ramp_s``; not for ``hold`` and ``waypoints``,
     which start and stop at rest already). The trajectory returned is not ramped yet."""
     kind = table.string("kind", choices=LEADER_KINDS)
     duration_s = table.optional_number("duration_s", DURATION_RANGE) if kind != "waypoints" else None
-    ramp_s = table.number("ramp_s", DEFAULT_LEADER_RAMP_S, Range(0.0, 600.0)) if "ramp_s" in LEADER_KEYS[kind] else DEFAULT_LEADER_RAMP_S
+    rampable = "ramp_s" in LEADER_KEYS[kind]
+    ramp_s = table.number("ramp_s", DEFAULT_LEADER_RAMP_S, Range(0.0, 600.0)) if rampable else DEFAULT_LEADER_RAMP_S
+    ramp_start = not table.boolean("start_at_full_speed", False) if rampable else True
     if kind == "hold":
         trajectory: Trajectory = HoldTrajectory(table.vector3("position"), duration_s)
     elif kind == "line":
@@ -692,7 +697,7 @@ def _leader(table: Table) -> tuple[Trajectory, float]:
     else:
         trajectory = _waypoints(table)
     table.finish(_used_by_other_variants(LEADER_KEYS, kind, "kind"))
-    return trajectory, ramp_s
+    return trajectory, ramp_s, ramp_start
 
 
 def _used_by_other_variants(variants: dict[str, tuple[str, ...]], chosen: str, selector: str) -> dict[str, str]:

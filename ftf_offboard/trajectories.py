@@ -266,13 +266,15 @@ class RampedTrajectory:
     factor s⃛ are continuous and bounded (|s̈| ≤ 15/(8T), |s⃛| ≤ 10/(√3 T²)), so a leader of speed
     v starts with acceleration at most 15v/(8T) and no velocity step. Over a ramp the inner
     clock advances T/2; ``end_s`` shorter than 2T shortens both ramps to end_s/2. ``end_s``
-    None: unbounded, only the start ramps. ``ramp_s`` 0: no ramp, the inner clock stopped at
-    ``end_s`` (a velocity step there, as the paper's leader (38) has at its start).
+    None: unbounded, only the start ramps. ``ramp_start`` False: the start at full speed (as
+    the paper's leader (38)), only the stop ramps (``end_s`` shorter than T shortens it to
+    end_s). ``ramp_s`` 0: no ramp, the inner clock stopped at ``end_s`` (a velocity step).
     """
 
     inner: Trajectory
     ramp_s: float
     end_s: float | None = None
+    ramp_start: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ramp_s) and self.ramp_s >= 0.0):
@@ -287,7 +289,9 @@ class RampedTrajectory:
         return self.end_s
 
     def _ramp(self) -> float:
-        return self.ramp_s if self.end_s is None else min(self.ramp_s, 0.5 * self.end_s)
+        if self.end_s is None:
+            return self.ramp_s
+        return min(self.ramp_s, 0.5 * self.end_s if self.ramp_start else self.end_s)
 
     def warp(self, t: float) -> tuple[float, float, float]:
         """s(t), ṡ(t), s̈(t): the inner clock, its rate and the rate's derivative."""
@@ -295,14 +299,16 @@ class RampedTrajectory:
         if ramp == 0.0:
             assert self.end_s is not None
             return (t, 1.0, 0.0) if t < self.end_s else (self.end_s, 0.0, 0.0)
-        if t <= 0.0:
+        lead = ramp if self.ramp_start else 0.0
+        """Length of the start ramp, s; the inner clock advances half of it over the ramp."""
+        if self.ramp_start and t <= 0.0:
             return 0.0, 0.0, 0.0
-        if t < ramp:
+        if t < lead:
             rate, integral, slope = ramp_rate(t / ramp)
             return ramp * integral, rate, slope / ramp
-        inner_end = None if self.end_s is None else self.end_s - ramp
-        if inner_end is None or t <= self.end_s - ramp:
-            return 0.5 * ramp + (t - ramp), 1.0, 0.0
+        if self.end_s is None or t <= self.end_s - ramp:
+            return 0.5 * lead + (t - lead), 1.0, 0.0
+        inner_end = 0.5 * lead + (self.end_s - ramp - lead) + 0.5 * ramp
         if t >= self.end_s:
             return inner_end, 0.0, 0.0
         u = (self.end_s - t) / ramp
@@ -316,11 +322,12 @@ class RampedTrajectory:
         return position, velocity * rate, acceleration * rate * rate + velocity * rate_change
 
 
-def ramped(trajectory: Trajectory, ramp_s: float, end_s: float | None) -> Trajectory:
+def ramped(trajectory: Trajectory, ramp_s: float, end_s: float | None, ramp_start: bool = True) -> Trajectory:
     """``trajectory`` started and stopped at rest over ``ramp_s`` seconds, at rest from ``end_s``
     (None: the trajectory's own end, warped: duration + ramp_s). A hold is returned as it is,
     and so are waypoints (already rest to rest, quintic) unless ``end_s`` cuts them short; with
-    ``ramp_s`` 0 only an ``end_s`` before the trajectory's own end stops it (with a step)."""
+    ``ramp_s`` 0 only an ``end_s`` before the trajectory's own end stops it (with a step).
+    ``ramp_start`` False: only the stop ramps."""
     own_end = trajectory.duration_s
     cut_short = end_s is not None and (own_end is None or end_s < own_end)
     if isinstance(trajectory, HoldTrajectory) or (isinstance(trajectory, WaypointTrajectory) and not cut_short):
@@ -328,8 +335,8 @@ def ramped(trajectory: Trajectory, ramp_s: float, end_s: float | None) -> Trajec
     if ramp_s == 0.0 and not cut_short:
         return trajectory
     if own_end is not None and not cut_short:
-        end_s = own_end + ramp_s
-    return RampedTrajectory(trajectory, ramp_s, end_s)
+        end_s = own_end + (ramp_s if ramp_start else 0.5 * ramp_s)
+    return RampedTrajectory(trajectory, ramp_s, end_s, ramp_start)
 
 
 #: The paper's leader speed: ω in (38), rad/s.

@@ -200,3 +200,18 @@ def test_without_a_ramp_a_mission_end_still_stops_an_endless_leader() -> None:
     np.testing.assert_allclose(stopped.sample(0.0)[1], paper_leader().sample(0.0)[1])
     np.testing.assert_allclose(stopped.sample(45.0)[0], paper_leader().sample(40.0)[0])
     np.testing.assert_allclose(stopped.sample(45.0)[1], 0.0)
+
+
+def test_the_papers_leader_can_start_at_full_speed_and_still_stop_smoothly() -> None:
+    leader = ramped(paper_leader(), 2.0, 40.0, ramp_start=False)
+    for t in (0.0, 10.0, 38.0):  # the paper's (38) itself until the stop ramp begins
+        for got, expected in zip(leader.sample(t), paper_leader().sample(t)):
+            np.testing.assert_allclose(got, expected, atol=1e-12)
+    _, _, velocity, acceleration = _series(leader, 0.0, 41.0, 1e-3)
+    assert np.abs(np.diff(velocity, axis=0)).max() < 2e-3  # no step at the end
+    np.testing.assert_allclose(velocity[-1], 0.0)
+    assert np.linalg.norm(acceleration, axis=1).max() <= 0.2 + 15.0 / 8.0 / 2.0  # centripetal + braking
+    np.testing.assert_allclose(leader.sample(45.0)[0], paper_leader().sample(39.0)[0], atol=1e-12)
+    own_end = ramped(paper_leader(20.0), 2.0, None, ramp_start=False)
+    assert own_end.duration_s == pytest.approx(21.0)
+    np.testing.assert_allclose(own_end.sample(30.0)[0], paper_leader().sample(20.0)[0], atol=1e-12)
