@@ -134,6 +134,10 @@ class Flight:
         self.law: LawSource = law if law is not None else CentralizedLaw()
         self.names = list(config.names)
         self.status = StatusDisplay(status_stream, show_status)
+        try:
+            self.autopilots = [autopilot_named(v.autopilot) for v in config.vehicles]
+        except ValueError as error:
+            raise UsageError(f"{config.source}: vehicles: {error}") from None
         self.logs = RunLogs(run_dir, self.names)
         vehicles = config.vehicles
         self.limits = Limits(
@@ -142,10 +146,6 @@ class Flight:
             thrust_min=np.array([v.min_thrust for v in vehicles]),
             thrust_max=np.array([v.max_thrust for v in vehicles]),
         )
-        try:
-            self.autopilots = [autopilot_named(v.autopilot) for v in vehicles]
-        except ValueError as error:
-            raise UsageError(f"{config.source}: vehicles: {error}") from None
         self._interrupts = 0
         self._history = _ErrorHistory(len(vehicles))
         self._last_error_m: float | None = None
@@ -199,6 +199,8 @@ class Flight:
             summary = self._summary(sequencer, state, links)
             self.logs.write_summary(summary)
             self.logs.close()
+            if sequencer is None or not any(phase == Phase.STREAM.value for phase, _ in sequencer.record.phases):
+                self.logs.discard_flight_data()  # never connected: run.json alone says so
         failed = bool(summary.get("failure")) or any(
             v["role"] in (Role.LOST.value, Role.PILOT.value) or v.get("setpoints_replaced")
             for v in summary["vehicles"].values()) or any(

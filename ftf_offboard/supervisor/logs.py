@@ -166,3 +166,10 @@ class RunLogs:
         for tlog in self.tlogs.values():
             tlog.close()
         self.csv.close()
+
+    def discard_flight_data(self) -> None:
+        """After :meth:`close`: remove the ``.tlog`` files and ``controller.csv`` of a flight that
+        never flew (it never got past connecting), so the directory holds only ``run.json``,
+        which says why, and nothing that ``plot`` or a reader could take for a flight."""
+        for path in [*(self.directory / f"{name}.tlog" for name in self.tlogs), self.directory / "controller.csv"]:
+            path.unlink(missing_ok=True)

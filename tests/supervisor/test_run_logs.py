@@ -72,3 +72,10 @@ def test_run_json_is_written_while_the_flight_is_still_connecting(children, tmp_
     final = json.loads((run / "run.json").read_text())
     assert final["in_progress"] is False
     assert not (run / "run.json.partial").exists()
+    # A flight that never got past connecting leaves only run.json: nothing a plot could
+    # take for a flight (no vehicles drawn at (0, 0, 0) from an empty controller.csv).
+    assert sorted(p.name for p in run.iterdir()) == ["run.json"]
+    plot = children.ftf_offboard("plot", str(run), "--out", str(tmp_path / "plots"))
+    _, stderr = plot.communicate(timeout=60)
+    assert plot.returncode == 2 and len(stderr.strip().splitlines()) == 1, stderr
+    assert "no flight to plot" in stderr, stderr
