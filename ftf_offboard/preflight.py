@@ -8,17 +8,31 @@ from __future__ import annotations
 import errno
 import math
 import socket
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from ftf_offboard.errors import UsageError
 from ftf_offboard.laws.thrust import STANDARD_GRAVITY_MPS2
 from ftf_offboard.mavlink.connection import ConnectionSpec
+from ftf_offboard.trajectories import Trajectory
 
-if TYPE_CHECKING:
-    from ftf_offboard.config import FlightConfig
+
+class PlannedFlight(Protocol):
+    """What the checks read of a parsed config (:class:`ftf_offboard.config.FlightConfig`),
+    named here so that this module does not import the config module that calls it."""
+
+    source: Path
+    vehicles: Sequence[Any]
+    """Each with ``name``, ``origin_enu_m``, ``actuator_limits``, ``connection`` and ``url``."""
+    safety: Any
+    """``geofence_min_m``, ``geofence_max_m``, ``min_altitude_m``, ``max_speed_mps``."""
+    takeoff_altitude_m: float
+    duration_s: float | None
+    offsets: np.ndarray
+    leader: Trajectory
 
 PLAN_SAMPLES_PER_S = 20.0
 """Samples per second of the leader trajectory when the plan is checked against the limits."""
@@ -28,7 +42,7 @@ UNBOUNDED_PLAN_HORIZON_S = 600.0
 """Horizon checked for a trajectory without an end, seconds (periodic ones repeat within it)."""
 
 
-def check_plan_fits_safety(config: FlightConfig) -> None:
+def check_plan_fits_safety(config: PlannedFlight) -> None:
     """The planned flight must respect ``[safety]``:
 
     - the takeoff altitude inside the geofence's z range and at least the minimum altitude;
@@ -83,7 +97,7 @@ def check_plan_fits_safety(config: FlightConfig) -> None:
             )
 
 
-def _check_leader_acceleration_is_flyable(config: FlightConfig, t: float, acceleration: np.ndarray) -> None:
+def _check_leader_acceleration_is_flyable(config: PlannedFlight, t: float, acceleration: np.ndarray) -> None:
     """p̈_d itself must fit every vehicle's acceleration limits: once in formation each vehicle
     needs μ_i = p̈_d, so a leader beyond them can never be followed without saturating."""
     force = acceleration + np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
@@ -102,7 +116,7 @@ def _check_leader_acceleration_is_flyable(config: FlightConfig, t: float, accele
             )
 
 
-def check_connections_available(config: FlightConfig) -> None:
+def check_connections_available(config: PlannedFlight) -> None:
     """Bind every distinct ``udpin`` address for a moment (a shared URL once) and check that
     every serial device exists; raise UsageError naming the first vehicle and URL that fails."""
     probed: set[ConnectionSpec] = set()
