@@ -288,6 +288,11 @@ class RampedTrajectory:
         """The warped end: at rest from ``end_s`` on."""
         return self.end_s
 
+    @property
+    def stop_start_s(self) -> float | None:
+        """When the ramp down to rest begins, s (None: unbounded)."""
+        return None if self.end_s is None else self.end_s - self._ramp()
+
     def _ramp(self) -> float:
         if self.end_s is None:
             return self.ramp_s
@@ -337,6 +342,15 @@ def ramped(trajectory: Trajectory, ramp_s: float, end_s: float | None, ramp_star
     if own_end is not None and not cut_short:
         end_s = own_end + (ramp_s if ramp_start else 0.5 * ramp_s)
     return RampedTrajectory(trajectory, ramp_s, end_s, ramp_start)
+
+
+def cruise_end_s(trajectory: Trajectory, duration_s: float | None) -> float | None:
+    """When a flight of ``duration_s`` on ``trajectory`` starts slowing to rest: the ramp down of
+    a :class:`RampedTrajectory`, else the end (None: never)."""
+    stop = trajectory.stop_start_s if isinstance(trajectory, RampedTrajectory) else None
+    if stop is None:
+        return duration_s
+    return stop if duration_s is None else min(stop, duration_s)
 
 
 #: The paper's leader speed: ω in (38), rad/s.

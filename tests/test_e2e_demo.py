@@ -2,12 +2,14 @@
 
 The formation error falls below 5 cm and the centroid tracks the leader; the convergence time
 agrees with the pure simulation's (same formation-start state, period, gains, limits) within
-20 %; every vehicle lands and disarms; the figures are written.
+20 %; every vehicle lands and disarms; the figures are written; the sample table in the README
+is the one this demo prints (the run is in lockstep, so its numbers repeat).
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from e2e_flights import WAIT_LIMIT_S, run_summary
@@ -17,7 +19,7 @@ from ftf_offboard.ports import free_udp_port_block
 
 def test_demo_flies_section4_like_the_pure_simulation_and_lands(children, tmp_path: Path) -> None:
     run_dir = tmp_path / "demo"
-    demo = children.ftf_offboard("demo", "--out", str(run_dir), "--duration", "14",
+    demo = children.ftf_offboard("demo", "--out", str(run_dir), "--gcs-port", "0",
                                  "--port-base", str(free_udp_port_block(6)))
     stdout, stderr = demo.communicate(timeout=WAIT_LIMIT_S)
     assert demo.returncode == 0, stderr[-2000:]
@@ -40,3 +42,19 @@ def test_demo_flies_section4_like_the_pure_simulation_and_lands(children, tmp_pa
         assert vehicle["armed"] is False
     for figure in ("fig2_trajectories.png", "fig3_positions.png", "formation_error.png"):
         assert (run_dir / figure).stat().st_size > 0
+
+    printed = _overall_row(stdout)
+    documented = _overall_row(README.read_text(encoding="utf-8"))
+    for got, shown in zip(printed[:4], documented[:4]):  # convergence times, s
+        assert abs(got - shown) <= 0.05, (printed, documented, "update the README's sample table")
+    for got, shown in zip(printed[4:], documented[4:]):  # steady-state errors, m
+        assert 0.8 * shown <= got <= 1.25 * shown, (printed, documented, "update the README's sample table")
+
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _overall_row(text: str) -> list[float]:
+    """The numbers of the first ``overall | ...`` row of a demo table in ``text``."""
+    row = next(line for line in text.splitlines() if line.startswith("overall "))
+    return [float(number) for number in re.findall(r"(\d+\.\d+(?:e[-+]\d+)?) (?:s|m)", row)]

@@ -47,6 +47,7 @@ from ftf_offboard.supervisor.monitor import ConvergenceMonitor
 from ftf_offboard.supervisor.sequencer import LeaderSample, Phase, Role, Sequencer, TickPlan
 from ftf_offboard.supervisor.state import FleetState
 from ftf_offboard.supervisor.status import StatusDisplay, VehicleLine
+from ftf_offboard.trajectories import cruise_end_s
 
 CLOCKS = ("wall", "vehicle")
 """``wall``: real vehicles; ``vehicle``: the built-in simulator (lockstep or faster than real time)."""
@@ -168,6 +169,10 @@ class Flight:
         self._yaw_command: np.ndarray | None = None
         """ψ_d as sent, each vehicle's (n,), ENU rad: turned towards the policy's at a bounded rate."""
         self._yaw_time_s = 0.0
+        self._cruise_end_s = cruise_end_s(config.leader, config.duration_s)
+        """The formation's figures (convergence, steady state) stop here, when the leader starts
+        slowing to rest; the stop and the settle after it are reported as ``stopping``."""
+        self._stopping_error_m: float | None = None
 
     async def run(self) -> FlightResult:
         """Fly, land, close the logs; always returns (errors become a failed result)."""
@@ -403,9 +408,11 @@ class Flight:
         error_max = None
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
             tau = sequencer.formation_time(now)
-            if self.config.duration_s is None or tau <= self.config.duration_s:  # not the settle at rest
-                self._history.add(tau, plan.vehicles, setpoints.errors)
             error_max = float(np.linalg.norm(setpoints.errors, axis=1).max())
+            if self._cruise_end_s is None or tau <= self._cruise_end_s:
+                self._history.add(tau, plan.vehicles, setpoints.errors)
+            else:  # slowing to rest, then holding there before the landing
+                self._stopping_error_m = max(self._stopping_error_m or 0.0, error_max)
         self._last_error_m = error_max
         events = sequencer.record.events
         for text in events[self._events_shown:]:
@@ -462,6 +469,7 @@ class Flight:
                            "action": config.safety.separation_action,
                            "closest_approach": record.closest_approach},
             "settle": record.settle,
+            "stopping": {"from_formation_time_s": self._cruise_end_s, "max_error_m": self._stopping_error_m},
             "results": self._history.summary(self.names),
             "convergence_monitor": {"action": config.monitor.action, "findings": self.monitor.findings},
             "inner_loop": {
