@@ -115,3 +115,18 @@ def test_report_names_the_origin_and_the_bus() -> None:
     report = "\n".join(report_lines(config, horizon_s=5.0))
     assert "origin: lat 47.397742°, lon 8.545594°, 488 m AMSL" in report
     assert "mqtt: mqtt://127.0.0.1:1883, topics under ftf/sitl/" in report
+
+
+def test_check_prints_the_slot_each_vehicle_takes_from_its_configured_home(tmp_path: Path) -> None:
+    """Homes swapped north–south of the paper's triangle: uav1 starts below uav2's slot and back."""
+    text = SECTION4.read_text().replace("assign_slots = false", "assign_slots = true")
+    homes = ("[-0.866, 4.5, 0.0]", "[0.0, 6.0, 0.0]", "[0.866, 4.5, 0.0]")  # p_d(0) = (0, 5, 5) + Δ
+    for k, origin in enumerate(homes):
+        text = text.replace(f"system_id = {k + 1}\n", f"system_id = {k + 1}\norigin_enu_m = {origin}\n")
+    path = tmp_path / "swapped.toml"
+    path.write_text(text)
+    report = "\n".join(report_lines(load_config(path, probe_ports=False), horizon_s=1.0))
+    assert "slots from the configured homes" in report
+    assert "uav1 → uav2's, uav2 → uav1's, uav3 → uav3's" in report
+    listed = "\n".join(report_lines(load_config(SECTION4, probe_ports=False), horizon_s=1.0))
+    assert "slots: as configured (formation.assign_slots = false)" in listed

@@ -225,3 +225,5 @@ def test_hold_resume_and_return_to_launch_over_mqtt(children: Any, mosquitto_bro
     assert flying and all({"lat_deg", "lon_deg", "alt_m", "heading_deg"} <= set(s) for s in flying)
     assert all(abs(s["heading_deg"] - (90.0 - np.degrees(s["yaw"])) % 360.0) < 1e-2 for s in flying)
     assert all(abs(s["lat_deg"] - 47.397742) < 1e-3 for s in flying)
+    assert all(s["battery_pct"] == 100.0 for s in flying)  # the built-in vehicle's SYS_STATUS
+    assert any(s.get("link_loss") == 0.0 for s in flying)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import math
+
 import numpy as np
 import pytest
 
@@ -108,3 +111,24 @@ def test_hostile_payloads_are_one_line_payload_errors(payload: object, message: 
 def test_huge_numbers_in_a_state_are_refused() -> None:
     with pytest.raises(PayloadError, match="field 't' must be a finite number"):
         decode_state("s", b'{"name": "a", "t": 1e999, "p": [0,0,0], "v": [0,0,0]}')
+
+
+def test_a_state_carries_the_compass_heading_geodetic_position_battery_and_link_loss() -> None:
+    state = VehicleStatePayload("a", 1.0, np.zeros(3), np.zeros(3), yaw_rad=0.0, geodetic=(47.4, 8.5, 490.25),
+                                battery_pct=87.0, link_loss=0.02)
+    data = json.loads(encode_state(state))
+    assert data["heading_deg"] == 90.0  # ENU yaw 0 faces East
+    assert (data["lat_deg"], data["lon_deg"], data["alt_m"]) == (47.4, 8.5, 490.25)
+    assert data["battery_pct"] == 87.0 and data["link_loss"] == 0.02
+    north = json.loads(encode_state(VehicleStatePayload("a", 1.0, np.zeros(3), np.zeros(3), yaw_rad=math.pi / 2)))
+    assert north["heading_deg"] == 0.0 and "lat_deg" not in north and "battery_pct" not in north
+    assert decode_state("t", encode_state(state)).name == "a"  # old readers ignore the new fields
+
+
+def test_hold_resume_and_rtl_commands() -> None:
+    names = ("a", "b")
+    for command in ("hold", "resume", "rtl"):
+        assert decode_command("c", f'{{"command": "{command}"}}'.encode(), names).command == command
+    assert decode_command("c", b'{"command": "rtl", "vehicle": "b"}', names).vehicle == "b"
+    with pytest.raises(PayloadError, match="'hold' is for the whole formation"):
+        decode_command("c", b'{"command": "hold", "vehicle": "a"}', names)
