@@ -11,7 +11,8 @@ synchronous move never cross (the classic exchange argument: swapping the ends o
 paths lowers the sum of squares).
 
 :func:`nearest_separation` is each vehicle's distance to its nearest neighbour, from a k-d tree
-(O(n log n), so it runs every control tick at hundreds of vehicles).
+(dense below :data:`DENSE_MAX_VEHICLES`, O(n log n) beyond, so it runs every control tick at
+hundreds of vehicles).
 """
 
 from __future__ import annotations
@@ -21,6 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
+
+
+DENSE_MAX_VEHICLES = 40
+"""Up to this many vehicles the pairwise distances are one dense (n, n) numpy array; beyond, a
+k-d tree (O(n log n)). Measured here on a loaded machine: at 3 vehicles 23–97 µs dense against
+160–250 µs for the tree, the two even near 40, at 1000 vehicles the tree 1.9–3.4 ms."""
 
 
 def slot_points(offsets: np.ndarray, leader_position: np.ndarray) -> np.ndarray:
@@ -77,6 +84,12 @@ def nearest_separation(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     count = len(positions)
     if count < 2:
         return np.full(count, np.inf), np.full(count, -1, dtype=np.intp)
+    if count <= DENSE_MAX_VEHICLES:
+        gaps = positions[:, None, :] - positions[None, :, :]
+        squared = np.einsum("ijk,ijk->ij", gaps, gaps)
+        np.fill_diagonal(squared, np.inf)
+        neighbours = np.argmin(squared, axis=1)
+        return np.sqrt(squared[np.arange(count), neighbours]), neighbours.astype(np.intp)
     distances, neighbours = cKDTree(positions).query(positions, k=2)
     return distances[:, 1], neighbours[:, 1].astype(np.intp)
 

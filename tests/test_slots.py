@@ -76,3 +76,13 @@ def test_nearest_separation_and_the_closest_pair() -> None:
     assert closest_pair(positions) == (pytest.approx(0.5), 1, 2)
     assert closest_pair(positions[:1]) == (float("inf"), -1, -1)
     assert nearest_separation(np.zeros((0, 3)))[0].size == 0
+
+
+def test_the_dense_and_the_tree_separations_agree() -> None:
+    positions = np.random.default_rng(5).uniform(-20.0, 20.0, (DENSE_MAX_VEHICLES + 1, 3))
+    tree = nearest_separation(positions)
+    dense = nearest_separation(positions[: DENSE_MAX_VEHICLES])
+    assert tree[0].size == DENSE_MAX_VEHICLES + 1
+    inside = np.flatnonzero(tree[1][: DENSE_MAX_VEHICLES] < DENSE_MAX_VEHICLES)
+    np.testing.assert_allclose(tree[0][inside], dense[0][inside])
+    assert (tree[1][inside] == dense[1][inside]).all()
