@@ -9,6 +9,7 @@ import pytest
 
 from ftf_offboard.formation import grid_offsets
 from ftf_offboard.slots import (
+    DENSE_MAX_VEHICLES,
     assign_slots,
     closest_pair,
     nearest_separation,
