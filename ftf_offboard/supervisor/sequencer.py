@@ -424,17 +424,16 @@ class Sequencer:
             self.record.closest_approach = {"distance_m": float(distances[closest]), "vehicles": names,
                                             "at_s": now_s, "phase": self.phase.value}
         limit = self.config.safety.min_separation_m
-        close = {tuple(sorted((int(commanded[k]), int(commanded[neighbours[k]]))))
+        close = {tuple(sorted((int(commanded[k]), int(commanded[neighbours[k]])))): float(distances[k])
                  for k in np.flatnonzero(distances < limit)}
-        for i, j in sorted(close - self._too_close):
+        for i, j in sorted(set(close) - self._too_close):
             what = (f"safety: {self.config.vehicles[i].name} and {self.config.vehicles[j].name} "
-                    f"{np.linalg.norm(self.state.positions_enu()[i] - self.state.positions_enu()[j]):.2f} m apart "
-                    f"(safety.min_separation_m = {limit:g})")
+                    f"{close[(i, j)]:.2f} m apart (safety.min_separation_m = {limit:g})")
             if self.config.safety.separation_action == "land":
                 self._fail(what, now_s)
                 return
             self._event(f"{now_s:.2f} s: {what}")
-        self._too_close = close
+        self._too_close = set(close)
 
     def abort(self, reason: str, now_s: float) -> None:
         """A failure outside the sequence (e.g. an error in the tick): land what we command."""
