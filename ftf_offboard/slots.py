@@ -23,7 +23,6 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
-
 DENSE_MAX_VEHICLES = 40
 """Up to this many vehicles the pairwise distances are one dense (n, n) numpy array; beyond, a
 k-d tree (O(n log n)). Measured here on a loaded machine: at 3 vehicles 23–97 µs dense against

@@ -10,7 +10,14 @@ import re
 from pathlib import Path
 
 import numpy as np
-from e2e_flights import csv_rows, finish, run_summary, start_flight, start_simulator, write_config
+from e2e_flights import (
+    csv_rows,
+    finish,
+    run_summary,
+    start_flight,
+    start_simulator,
+    write_config,
+)
 
 from ftf_offboard.ports import free_udp_port_block
 
@@ -23,7 +30,7 @@ def _waypoints_config(tmp_path: Path, base: int) -> Path:
     path = write_config(tmp_path, base, duration_s=60.0)
     text = path.read_text()
     text = re.sub(r"\[leader\].*?\n\n", f'[leader]\nkind = "waypoints"\npoints = {CORNER}\nspeed_mps = 1.0\n\n',
-                  text, count=1, flags=re.S)
+                  text, count=1, flags=re.DOTALL)
     text = re.sub(r'policy = "fixed"\nheading_deg = [^\n]*\n', 'policy = "along_track"\n', text, count=1)
     assert 'kind = "waypoints"' in text and 'policy = "along_track"' in text
     path.write_text(text)
