@@ -170,8 +170,9 @@ class Flight:
         """ψ_d as sent, each vehicle's (n,), ENU rad: turned towards the policy's at a bounded rate."""
         self._yaw_time_s = 0.0
         self._cruise_end_s = cruise_end_s(config.leader, config.duration_s)
-        """The formation's figures (convergence, steady state) stop here, when the leader starts
-        slowing to rest; the stop and the settle after it are reported as ``stopping``."""
+        """When the leader starts slowing to rest: from here to the landing (the stop ramp and
+        the settle) the largest error is reported as ``stopping``; the formation's figures
+        (convergence, steady state) run to the mission's end, the settle at rest excluded."""
         self._stopping_error_m: float | None = None
 
     async def run(self) -> FlightResult:
@@ -409,9 +410,9 @@ class Flight:
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
             tau = sequencer.formation_time(now)
             error_max = float(np.linalg.norm(setpoints.errors, axis=1).max())
-            if self._cruise_end_s is None or tau <= self._cruise_end_s:
+            if self.config.duration_s is None or tau <= self.config.duration_s:  # not the settle at rest
                 self._history.add(tau, plan.vehicles, setpoints.errors)
-            else:  # slowing to rest, then holding there before the landing
+            if self._cruise_end_s is not None and tau > self._cruise_end_s:  # slowing to rest, then at rest
                 self._stopping_error_m = max(self._stopping_error_m or 0.0, error_max)
         self._last_error_m = error_max
         events = sequencer.record.events
