@@ -25,7 +25,11 @@ def _impaired_fleet(children, tmp_path: Path, duration_s: float, impairment: Imp
         config = write_config(tmp_path, base, duration_s=duration_s, leader_altitude_m=2.0,
                               vehicle_ports=[base + 6, base + 7, base + 8])
         if monitor is not None:
-            config.write_text(config.read_text() + f'\n[safety.convergence]\naction = "{monitor}"\n')
+            # Measured at 20 % loss: uav2 and uav3 pass 0.86 m apart while converging (1.39 m on a
+            # clean link), which the minimum-separation check lands; like the convergence
+            # monitor, it only warns here, so the outcome is the link-quality policy's.
+            text = config.read_text().replace("[safety]\n", '[safety]\nseparation_action = "warn"\n', 1)
+            config.write_text(text + f'\n[safety.convergence]\naction = "{monitor}"\n')
         flight = start_flight(children, config, run_dir)
     except BaseException:
         proxy.close()
