@@ -75,6 +75,9 @@ TAKEOFF_YAW_TOLERANCE_RAD = 0.05
 pitch for ψ_d, so a vehicle still turning would push its thrust the wrong way."""
 TAKEOFF_SETTLE_TIMEOUT_S = 10.0
 """The formation starts at most this long after the takeoff reference stopped, seconds."""
+SEPARATION_HYSTERESIS = 1.2
+"""A pair reported too close is reported again only after it was this many times the minimum
+separation apart (a pair hovering at the limit would otherwise be reported every few ticks)."""
 HOLD_RAMP_S = 2.0
 """An operator's hold brings the leader to rest on its path over this long, and a resume back to
 speed (:mod:`~ftf_offboard.supervisor.leader_clock`), seconds."""
@@ -411,7 +414,8 @@ class Sequencer:
 
     def _watch_separation(self, commanded: np.ndarray, positions: np.ndarray, now_s: float) -> None:
         """Every pair of flying vehicles at least ``safety.min_separation_m`` apart: a pair that
-        comes closer is reported once (until it is apart again) and, by policy, lands everyone.
+        comes closer is reported once (until it is :data:`SEPARATION_HYSTERESIS` times the limit
+        apart again) and, by policy, lands everyone.
         The closest approach of the flight is recorded."""
         if commanded.size < 2:
             return
@@ -424,8 +428,9 @@ class Sequencer:
             self.record.closest_approach = {"distance_m": float(distances[closest]), "vehicles": names,
                                             "at_s": now_s, "phase": self.phase.value}
         limit = self.config.safety.min_separation_m
-        close = {tuple(sorted((int(commanded[k]), int(commanded[neighbours[k]])))): float(distances[k])
-                 for k in np.flatnonzero(distances < limit)}
+        near = {tuple(sorted((int(commanded[k]), int(commanded[neighbours[k]])))): float(distances[k])
+                for k in np.flatnonzero(distances < SEPARATION_HYSTERESIS * limit)}
+        close = {pair: distance for pair, distance in near.items() if distance < limit}
         for i, j in sorted(set(close) - self._too_close):
             what = (f"safety: {self.config.vehicles[i].name} and {self.config.vehicles[j].name} "
                     f"{close[(i, j)]:.2f} m apart (safety.min_separation_m = {limit:g})")
@@ -433,7 +438,7 @@ class Sequencer:
                 self._fail(what, now_s)
                 return
             self._event(f"{now_s:.2f} s: {what}")
-        self._too_close = set(close)
+        self._too_close = set(close) | (self._too_close & set(near))
 
     def abort(self, reason: str, now_s: float) -> None:
         """A failure outside the sequence (e.g. an error in the tick): land what we command."""

@@ -475,9 +475,15 @@ def test_with_the_warn_policy_a_close_pair_is_reported_once_and_the_closest_appr
         warnings = [e for e in sequencer.record.events if "apart" in e]
         assert warnings == ["0.10 s: safety: uav2 and uav3 1.20 m apart (safety.min_separation_m = 1.5)"]
         assert not sequencer.record.failure and sequencer.phase is Phase.FORMATION
+        for k, gap in enumerate((1.6, 1.2, 2.0, 1.3), start=4):  # 1.6 m is not apart (1.2 x 1.5 m)
+            fleet.positions[2] = fleet.positions[1] + (gap, 0.0, 0.0)
+            fleet.all(0.1 * k)
+            sequencer.step(0.1 * k)
+        warnings = [e for e in sequencer.record.events if "apart" in e]
+        assert [w.split(":")[0] for w in warnings] == ["0.10 s", "0.70 s"], warnings
         fleet.positions[2] = SLOTS_ENU[2]
-        fleet.all(0.4)
-        sequencer.step(0.4)
+        fleet.all(0.8)
+        sequencer.step(0.8)
         assert sequencer.record.closest_approach["distance_m"] < side
         assert abs(sequencer.record.closest_approach["distance_m"] - 1.2) < 1e-9
 
