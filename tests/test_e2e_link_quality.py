@@ -29,6 +29,9 @@ def _impaired_fleet(children, tmp_path: Path, duration_s: float, impairment: Imp
             # clean link), which the minimum-separation check lands; like the convergence
             # monitor, it only warns here, so the outcome is the link-quality policy's.
             text = config.read_text().replace("[safety]\n", '[safety]\nseparation_action = "warn"\n', 1)
+            # Nor does it wait for rest at the end (a lossy lockstep flight is slow on a loaded
+            # machine: the settle once pushed it past the test's time limit).
+            text = text.replace("[mission]\n", "[mission]\nsettle_s = 0.0\nrest_speed_mps = 5.0\n", 1)
             config.write_text(text + f'\n[safety.convergence]\naction = "{monitor}"\n')
         flight = start_flight(children, config, run_dir)
     except BaseException:
