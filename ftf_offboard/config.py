@@ -36,8 +36,10 @@ from ftf_offboard.trajectories import (
     HoldTrajectory,
     LemniscateTrajectory,
     LineTrajectory,
+    RampedTrajectory,
     Trajectory,
     WaypointTrajectory,
+    ramped,
 )
 
 AUTOPILOTS = ("px4", "ardupilot")
@@ -53,19 +55,26 @@ DISCONNECT_POLICIES = ("repin", "land")
 
 LEADER_KEYS: dict[str, tuple[str, ...]] = {
     "hold": ("position", "duration_s"),
-    "line": ("start", "velocity_mps", "duration_s"),
-    "circle": ("center", "radius_m", "angular_rate_rad_s", "phase_deg", "duration_s"),
-    "lemniscate": ("center", "half_width_m", "angular_rate_rad_s", "phase_deg", "duration_s"),
+    "line": ("start", "velocity_mps", "duration_s", "ramp_s", "start_at_full_speed"),
+    "circle": ("center", "radius_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s", "start_at_full_speed"),
+    "lemniscate": ("center", "half_width_m", "angular_rate_rad_s", "phase_deg", "duration_s", "ramp_s",
+                   "start_at_full_speed"),
     "waypoints": ("points", "speed_mps"),
 }
 """Each leader ``kind`` and the keys it takes besides ``kind``."""
 LEADER_KINDS = tuple(LEADER_KEYS)
 SHAPE_KEYS: dict[str, tuple[str, ...]] = {
-    "polygon": ("radius_m", "spacing_m", "first_angle_deg"),
-    "line": ("spacing_m", "heading_deg"),
-    "grid": ("spacing_m", "heading_deg", "columns"),
+    "polygon": ("radius_m", "spacing_m", "first_vertex_bearing_deg"),
+    "line": ("spacing_m", "rows_heading_deg"),
+    "grid": ("spacing_m", "rows_heading_deg", "columns"),
 }
 """Each formation ``shape`` and the keys it takes besides ``shape``."""
+RENAMED_SHAPE_ANGLES = {
+    "first_angle_deg": ("first_vertex_bearing_deg", "a compass bearing from the centre"),
+    "heading_deg": ("rows_heading_deg", "a compass heading of the line or the rows"),
+}
+"""``[formation]`` angles that were degrees from East counter-clockwise, and the compass-degree
+keys (0 North, clockwise, as every key named heading) that replace them."""
 TOPOLOGIES = ("path", "ring", "complete")
 TOP_LEVEL_TABLES = (
     "mission", "origin", "vehicles", "formation", "leader", "control", "safety", "failsafe", "mqtt",
@@ -120,6 +129,21 @@ DEFAULT_SAFETY_MAX_TILT_DEG = 60.0
 DEFAULT_MAX_SPEED_MPS = 12.0
 DEFAULT_MIN_ALTITUDE_M = 0.5
 DEFAULT_LOG_DIR = "runs"
+DEFAULT_LEADER_RAMP_S = 2.0
+"""Seconds over which a line, circle or lemniscate leader speeds up from rest and slows to it:
+the paper's 1 m/s leader then starts with at most 0.94 m/s² and 1.4 m/s³."""
+DEFAULT_SETTLE_S = 2.0
+"""At the end of the mission the formation holds at rest this long before landing, s."""
+DEFAULT_REST_SPEED_MPS = 0.2
+"""Landing starts only once every vehicle is slower than this, m/s (PX4's takeoff and landing
+detectors judge rest at a similar speed)."""
+DEFAULT_MIN_SEPARATION_M = 1.0
+"""Two vehicles closer than this are a safety event, metres (centre to centre: the paper's
+vehicle is 0.7 m across its rotors)."""
+SEPARATION_ACTIONS = ("land", "warn")
+"""What a separation below ``safety.min_separation_m`` does: land every vehicle, or report it."""
+DEFAULT_YAW_RATE_DEG_S = 45.0
+"""Fastest change of ψ_d, °/s: PX4's MPC_YAWRAUTO_MAX default."""
 
 
 @dataclass(frozen=True)
@@ -160,10 +184,11 @@ class VehicleConfig:
 @dataclass(frozen=True)
 class YawConfig:
     """Yaw reference ψ_d of (23). ``yaw_rad`` is ENU (from East, counter-clockwise); used by
-    ``fixed`` only."""
+    ``fixed`` only. ``max_rate_rad_s``: ψ_d never turns faster (rad/s)."""
 
     policy: str
     yaw_rad: float
+    max_rate_rad_s: float = math.radians(DEFAULT_YAW_RATE_DEG_S)
 
 
 @dataclass(frozen=True)
@@ -175,6 +200,8 @@ class SafetyConfig:
         min_altitude_m: lowest allowed z once airborne, metres (formation frame).
         max_tilt_rad: largest measured tilt, radians.
         max_speed_mps: largest measured speed, m/s.
+        min_separation_m: smallest allowed distance between two flying vehicles, m.
+        separation_action: one of :data:`SEPARATION_ACTIONS`.
     """
 
     geofence_min_m: tuple[float, float, float]
@@ -182,6 +209,8 @@ class SafetyConfig:
     min_altitude_m: float
     max_tilt_rad: float
     max_speed_mps: float
+    min_separation_m: float = DEFAULT_MIN_SEPARATION_M
+    separation_action: str = "land"
 
 
 @dataclass(frozen=True)
@@ -299,6 +328,10 @@ class FlightConfig:
             predict through it (``[control.inner_loop]``).
         observer: the translational disturbance observer (``[control.observer]``), or None.
         monitor: the live convergence monitor (``[safety.convergence]``).
+        assign_slots: the vehicles take the slots of least total squared travel at the
+            formation's start (``[formation] assign_slots``); False: vehicle i flies Δ_i.
+        settle_s: at the mission's end the formation holds at rest this long before landing, s.
+        rest_speed_mps: landing starts only once every vehicle is slower than this, m/s.
     """
 
     source: Path
@@ -322,11 +355,26 @@ class FlightConfig:
     inner_loop: InnerLoopConfig
     observer: TranslationalObserverConfig | None
     monitor: ConvergenceMonitorConfig
+    assign_slots: bool = True
+    settle_s: float = DEFAULT_SETTLE_S
+    rest_speed_mps: float = DEFAULT_REST_SPEED_MPS
 
     @property
     def names(self) -> tuple[str, ...]:
         """Vehicle names in formation order."""
         return tuple(v.name for v in self.vehicles)
+
+
+def with_duration(config: FlightConfig, duration_s: float) -> FlightConfig:
+    """``config`` flying ``duration_s`` seconds of formation (at most the leader's own), its
+    leader brought to rest by then over the same ramp."""
+    leader = config.leader
+    if isinstance(leader, RampedTrajectory):
+        leader = ramped(leader.inner, leader.ramp_s, duration_s, leader.ramp_start)
+    else:
+        leader = ramped(leader, 0.0, duration_s)
+    return dataclasses.replace(config, leader=leader, duration_s=min(
+        d for d in (duration_s, leader.duration_s) if d is not None))
 
 
 def load_config(path: str | os.PathLike[str], *, probe_ports: bool = True) -> FlightConfig:
@@ -367,6 +415,8 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     takeoff_altitude_m = mission.number("takeoff_altitude_m", DEFAULT_TAKEOFF_ALTITUDE_M, POSITIVE)
     mission_duration_s = mission.optional_number("duration_s", DURATION_RANGE)
     log_dir = Path(mission.string("log_dir", DEFAULT_LOG_DIR))
+    settle_s = mission.number("settle_s", DEFAULT_SETTLE_S, Range(0.0, 60.0))
+    rest_speed_mps = mission.number("rest_speed_mps", DEFAULT_REST_SPEED_MPS, Range(0.0, 5.0, low_open=True))
     mission.finish()
 
     origin_table = root.table("origin")
@@ -378,8 +428,9 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     formation = root.table("formation", required=True)
     offsets, shape = _offsets(formation, names)
     graph = _graph(formation.table("graph", required=True), names)
+    assign_slots = formation.boolean("assign_slots", True)
     formation.finish(_used_by_other_variants(SHAPE_KEYS, shape, "shape"))
-    leader = _leader(root.table("leader", required=True))
+    leader, ramp_s, ramp_start = _leader(root.table("leader", required=True))
     gains = _gains(control.table("gains"))
     scheme = control.string("scheme", "fixed_time", SCHEMES)
     rate_hz = control.number(
@@ -396,13 +447,15 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     mqtt_table = root.table("mqtt")
     mqtt = _mqtt(mqtt_table, Path(source).stem) if "mqtt" in root else None
 
-    duration_s = mission_duration_s if mission_duration_s is not None else leader.duration_s
+    leader = ramped(leader, ramp_s, mission_duration_s, ramp_start)
+    duration_s = min((d for d in (mission_duration_s, leader.duration_s) if d is not None), default=None)
     return FlightConfig(
         source=Path(source), vehicles=vehicles, graph=graph, offsets=offsets, formation_shape=shape,
         leader=leader, gains=gains, scheme=scheme, control_rate_hz=rate_hz, yaw=yaw, limits=limits,
         safety=safety, failsafe=failsafe, takeoff_altitude_m=takeoff_altitude_m,
         duration_s=duration_s, log_dir=log_dir, origin=origin, mqtt=mqtt,
-        inner_loop=inner_loop, observer=observer, monitor=monitor,
+        inner_loop=inner_loop, observer=observer, monitor=monitor, assign_slots=assign_slots,
+        settle_s=settle_s, rest_speed_mps=rest_speed_mps,
     )
 
 
@@ -545,17 +598,22 @@ def _offsets(formation: Table, names: tuple[str, ...]) -> tuple[np.ndarray, str]
         expected = f"shape = one of {', '.join(SHAPES)}, or a [formation.offsets] table"
         raise formation.error("shape", f"missing field: expected {expected}")
     shape = formation.string("shape", choices=SHAPES)
+    for old, (new, what) in RENAMED_SHAPE_ANGLES.items():
+        if old in formation:
+            value = formation.number(old, within=ANGLE_RANGE)
+            raise formation.error(old, f"angles from East counter-clockwise are gone: use {new}, {what} "
+                                       f"(0 North, 90 East), here {new} = {(90.0 - value) % 360.0:g}")
     spacing_m = formation.optional_number("spacing_m", SIZE_RANGE)
     radius_m = formation.optional_number("radius_m", SIZE_RANGE) if shape == "polygon" else None
-    first_angle_deg = formation.number("first_angle_deg", 90.0, ANGLE_RANGE) if shape == "polygon" else 90.0
-    heading_deg = formation.number("heading_deg", 0.0, ANGLE_RANGE) if shape in ("line", "grid") else 0.0
+    bearing_deg = formation.number("first_vertex_bearing_deg", 0.0, ANGLE_RANGE) if shape == "polygon" else 0.0
+    rows_deg = formation.number("rows_heading_deg", 90.0, ANGLE_RANGE) if shape in ("line", "grid") else 90.0
     columns = formation.optional_integer("columns", Range(1, None)) if shape == "grid" else None
     if spacing_m is None and radius_m is None:
         needed = "radius_m or spacing_m" if shape == "polygon" else "spacing_m"
         raise formation.error(needed.split()[0], f"missing field: a {shape} needs {needed}")
     offsets = shape_offsets(
         shape, count, spacing_m=spacing_m, radius_m=radius_m, columns=columns,
-        first_angle_rad=math.radians(first_angle_deg), heading_rad=math.radians(heading_deg),
+        first_angle_rad=math.radians(90.0 - bearing_deg), heading_rad=math.radians(90.0 - rows_deg),
     )
     return offsets, shape
 
@@ -621,10 +679,15 @@ def _edge_list(table: Table, index: dict[str, int]) -> list[tuple[int, int, floa
     return edges
 
 
-def _leader(table: Table) -> Trajectory:
-    """``[leader]``: ``kind`` and that kind's parameters (docs/config.md)."""
+def _leader(table: Table) -> tuple[Trajectory, float, bool]:
+    """``[leader]``: ``kind`` and that kind's parameters (docs/config.md), and the seconds its
+    speed ramps over at the start and the end (``ramp_s``; not for ``hold`` and ``waypoints``,
+    which start and stop at rest already). The trajectory returned is not ramped yet."""
     kind = table.string("kind", choices=LEADER_KINDS)
     duration_s = table.optional_number("duration_s", DURATION_RANGE) if kind != "waypoints" else None
+    rampable = "ramp_s" in LEADER_KEYS[kind]
+    ramp_s = table.number("ramp_s", DEFAULT_LEADER_RAMP_S, Range(0.0, 600.0)) if rampable else DEFAULT_LEADER_RAMP_S
+    ramp_start = not table.boolean("start_at_full_speed", False) if rampable else True
     if kind == "hold":
         trajectory: Trajectory = HoldTrajectory(table.vector3("position"), duration_s)
     elif kind == "line":
@@ -643,7 +706,7 @@ def _leader(table: Table) -> Trajectory:
     else:
         trajectory = _waypoints(table)
     table.finish(_used_by_other_variants(LEADER_KEYS, kind, "kind"))
-    return trajectory
+    return trajectory, ramp_s, ramp_start
 
 
 def _used_by_other_variants(variants: dict[str, tuple[str, ...]], chosen: str, selector: str) -> dict[str, str]:
@@ -748,11 +811,14 @@ def _convergence_monitor(table: Table) -> ConvergenceMonitorConfig:
 
 
 def _yaw(table: Table) -> YawConfig:
-    """``[control.yaw]``: ``policy`` and, for ``fixed``, a compass ``heading_deg`` (0 North, 90 East)."""
+    """``[control.yaw]``: ``policy``, for ``fixed`` a compass ``heading_deg`` (0 North, 90 East),
+    and ``max_rate_deg_s``, the fastest ψ_d turns (default PX4's MPC_YAWRAUTO_MAX)."""
     policy = table.string("policy", "fixed", YAW_POLICIES)
     heading_deg = table.number("heading_deg", 90.0, Range(-360.0, 360.0)) if policy == "fixed" else 90.0
+    max_rate_deg_s = table.number("max_rate_deg_s", DEFAULT_YAW_RATE_DEG_S, Range(0.0, 1000.0, low_open=True))
     table.finish({"heading_deg": "policy = 'fixed'"})
-    return YawConfig(policy=policy, yaw_rad=math.remainder(math.radians(90.0 - heading_deg), 2 * math.pi))
+    return YawConfig(policy=policy, yaw_rad=math.remainder(math.radians(90.0 - heading_deg), 2 * math.pi),
+                     max_rate_rad_s=math.radians(max_rate_deg_s))
 
 
 def _safety(table: Table) -> SafetyConfig:
@@ -775,6 +841,8 @@ def _safety(table: Table) -> SafetyConfig:
         ),
         max_speed_mps=table.number("max_speed_mps", DEFAULT_MAX_SPEED_MPS,
                                    Range(0.0, MAX_SPEED_LIMIT_MPS, low_open=True)),
+        min_separation_m=table.number("min_separation_m", DEFAULT_MIN_SEPARATION_M, Range(0.0, 1000.0)),
+        separation_action=table.string("separation_action", "land", SEPARATION_ACTIONS),
     )
     table.finish()
     return safety

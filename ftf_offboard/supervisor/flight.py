@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import math
 import signal
 import sys
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from ftf_offboard import yaw as yaw_reference
 from ftf_offboard.config import FlightConfig
 from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import ActuatorLimits
@@ -48,6 +48,7 @@ from ftf_offboard.supervisor.monitor import ConvergenceMonitor
 from ftf_offboard.supervisor.sequencer import LeaderSample, Phase, Role, Sequencer, TickPlan
 from ftf_offboard.supervisor.state import FleetState
 from ftf_offboard.supervisor.status import StatusDisplay, VehicleLine
+from ftf_offboard.trajectories import cruise_end_s
 
 CLOCKS = ("wall", "vehicle")
 """``wall``: real vehicles; ``vehicle``: the built-in simulator (lockstep or faster than real time)."""
@@ -135,6 +136,10 @@ class Flight:
         self.law: LawSource = law if law is not None else CentralizedLaw()
         self.names = list(config.names)
         self.status = StatusDisplay(status_stream, show_status)
+        try:
+            self.autopilots = [autopilot_named(v.autopilot) for v in config.vehicles]
+        except ValueError as error:
+            raise UsageError(f"{config.source}: vehicles: {error}") from None
         self.logs = RunLogs(run_dir, self.names)
         vehicles = config.vehicles
         self.limits = Limits(
@@ -143,10 +148,6 @@ class Flight:
             thrust_min=np.array([v.min_thrust for v in vehicles]),
             thrust_max=np.array([v.max_thrust for v in vehicles]),
         )
-        try:
-            self.autopilots = [autopilot_named(v.autopilot) for v in vehicles]
-        except ValueError as error:
-            raise UsageError(f"{config.source}: vehicles: {error}") from None
         self._interrupts = 0
         self._history = _ErrorHistory(len(vehicles))
         self._last_error_m: float | None = None
@@ -167,6 +168,14 @@ class Flight:
         self._checkpointed: tuple[object, ...] = ()
         self._checkpoint_failed = False
         self.link_quality: LinkQualityMonitor | None = None
+        self._yaw_command: np.ndarray | None = None
+        """ψ_d as sent, each vehicle's (n,), ENU rad: turned towards the policy's at a bounded rate."""
+        self._yaw_time_s = 0.0
+        self._cruise_end_s = cruise_end_s(config.leader, config.duration_s)
+        """When the leader starts slowing to rest: from here to the landing (the stop ramp and
+        the settle) the largest error is reported as ``stopping``; the formation's figures
+        (convergence, steady state) run to the mission's end, the settle at rest excluded."""
+        self._stopping_error_m: float | None = None
 
     async def run(self) -> FlightResult:
         """Fly, land, close the logs; always returns (errors become a failed result)."""
@@ -198,6 +207,8 @@ class Flight:
             summary = self._summary(sequencer, state, links)
             self.logs.write_summary(summary)
             self.logs.close()
+            if sequencer is None or not any(phase == Phase.STREAM.value for phase, _ in sequencer.record.phases):
+                self.logs.discard_flight_data()  # never connected: run.json alone says so
         failed = bool(summary.get("failure")) or any(
             v["role"] in (Role.LOST.value, Role.PILOT.value) or v.get("setpoints_replaced")
             for v in summary["vehicles"].values()) or any(
@@ -319,7 +330,7 @@ class Flight:
             return None
         limits = Limits(self.limits.actuator, self.limits.hover_thrust[vehicles],
                         self.limits.thrust_min[vehicles], self.limits.thrust_max[vehicles])
-        yaw = self._yaw(vehicles, plan, sequencer)
+        yaw = self._yaw(vehicles, plan, sequencer, state, now)
         positions = state.predicted_positions_enu(now, self.config.failsafe.telemetry_timeout_s)
         velocities = self.velocity_bias.update(state.sample_clock_s, state.positions_enu(), state.velocities_enu())
         if sequencer.phase is Phase.TAKEOFF and not self._compensating:
@@ -347,12 +358,22 @@ class Flight:
         errors, error_rates = self.law.tracking_errors(sequencer.phase, plan, positions[vehicles], velocities[vehicles])
         return dataclasses.replace(setpoints, errors=errors, error_rates=error_rates)
 
-    def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer) -> np.ndarray:
-        if self.config.yaw.policy == "along_track" and plan.leader is not None:
-            velocity = plan.leader[1]
-            if math.hypot(velocity[0], velocity[1]) > 0.1:
-                sequencer.formation_yaw[:] = math.atan2(velocity[1], velocity[0])
-        return sequencer.formation_yaw[vehicles]
+    def _yaw(self, vehicles: np.ndarray, plan: TickPlan, sequencer: Sequencer, state: FleetState,
+             now: float) -> np.ndarray:
+        """ψ_d of the tick: the policy's (``along_track``: the leader's heading while it moves, the
+        last one while it stops), reached from each vehicle's own heading at the first tick at
+        no more than ``control.yaw.max_rate_deg_s``."""
+        if self.config.yaw.policy == "along_track" and plan.leader is not None and sequencer.phase is Phase.FORMATION:
+            held = float(sequencer.formation_yaw[vehicles[0]])
+            sequencer.formation_yaw[:] = yaw_reference.track_heading(plan.leader[1], held)
+        if self._yaw_command is None:
+            measured = state.euler_enu()[:, 2]
+            self._yaw_command = np.where(np.isfinite(measured), measured, sequencer.formation_yaw)
+            self._yaw_time_s = now
+        step = self.config.yaw.max_rate_rad_s * max(now - self._yaw_time_s, 0.0)
+        self._yaw_command = yaw_reference.rate_limited(self._yaw_command, sequencer.formation_yaw, step)
+        self._yaw_time_s = now
+        return self._yaw_command[vehicles]
 
     def _record(self, now: float, plan: TickPlan, setpoints: Setpoints | None, state: FleetState,
                 sequencer: Sequencer) -> None:
@@ -388,8 +409,12 @@ class Flight:
         self.logs.csv.write_tick(now, phase, identities, numbers[logged], statuses)
         error_max = None
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
-            self._history.add(sequencer.formation_time(now), plan.vehicles, setpoints.errors)
+            tau = sequencer.formation_time(now)
             error_max = float(np.linalg.norm(setpoints.errors, axis=1).max())
+            if self.config.duration_s is None or tau <= self.config.duration_s:  # not the settle at rest
+                self._history.add(tau, plan.vehicles, setpoints.errors)
+            if self._cruise_end_s is not None and tau > self._cruise_end_s:  # slowing to rest, then at rest
+                self._stopping_error_m = max(self._stopping_error_m or 0.0, error_max)
         self._last_error_m = error_max
         events = sequencer.record.events
         for text in events[self._events_shown:]:
@@ -441,6 +466,12 @@ class Flight:
             "formation_start_state": record.formation_start_state,
             "origin": None if state.origin is None else vars(state.origin),
             "formation_yaw_rad": sequencer.formation_yaw.tolist(),
+            "slot_assignment": record.slot_assignment,
+            "separation": {"min_separation_m": config.safety.min_separation_m,
+                           "action": config.safety.separation_action,
+                           "closest_approach": record.closest_approach},
+            "settle": record.settle,
+            "stopping": {"from_formation_time_s": self._cruise_end_s, "max_error_m": self._stopping_error_m},
             "results": self._history.summary(self.names),
             "convergence_monitor": {"action": config.monitor.action, "findings": self.monitor.findings},
             "inner_loop": {

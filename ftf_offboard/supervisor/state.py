@@ -35,6 +35,7 @@ from ftf_offboard.supervisor.autopilot import Autopilot, VehicleMode
 from ftf_offboard.supervisor.clock import Clock
 
 MSG_HEARTBEAT = 0
+MSG_SYS_STATUS = 1
 MSG_PARAM_VALUE = 22
 MSG_ATTITUDE = 30
 MSG_LOCAL_POSITION_NED = 32
@@ -49,7 +50,6 @@ MSG_VFR_HUD = 74
 MSG_ATTITUDE_TARGET = 83
 MSG_POSITION_TARGET_LOCAL_NED = 85
 MSG_ALTITUDE = 141
-MSG_SYS_STATUS = 1
 MSG_SYSTEM_TIME = 2
 MSG_BATTERY_STATUS = 147
 MSG_HOME_POSITION = 242
@@ -62,13 +62,14 @@ _RAW_UNPACKERS: dict[int, struct.Struct] = {
     MSG_HEARTBEAT: struct.Struct("<IBBBBB"),
     MSG_GLOBAL_POSITION_INT: struct.Struct("<IiiiihhhH"),
     MSG_EXTENDED_SYS_STATE: struct.Struct("<BB"),
+    MSG_SYS_STATUS: struct.Struct("<IIIHHhHHHHHHb"),
 }
 """Payload layouts (pymavlink's wire order) of the messages :meth:`FleetState.handle_frame` reads."""
 RAW_MESSAGE_IDS = frozenset(_RAW_UNPACKERS) | {
     MSG_ATTITUDE_QUATERNION, MSG_GPS_RAW_INT, MSG_VFR_HUD, MSG_ATTITUDE_TARGET, MSG_POSITION_TARGET_LOCAL_NED,
     MSG_ALTITUDE, MSG_SYS_STATUS, MSG_SYSTEM_TIME, MSG_BATTERY_STATUS, MSG_HOME_POSITION,
 }
-"""The streamed telemetry the links hand over as bytes: the five read above and PX4's other
+"""The streamed telemetry the links hand over as bytes: the six read above and PX4's other
 periodic streams, which are only counted (every other message is decoded into an object)."""
 
 _MS_PER_S = 1000.0
@@ -152,6 +153,8 @@ class FleetState:
         self.modes: list[VehicleMode | None] = [None] * n
         self.heartbeats = np.zeros(n, dtype=np.int64)
         self.landed_state = np.zeros(n, dtype=np.int64)
+        self.battery_pct = np.full(n, np.nan)
+        """Remaining battery of the latest SYS_STATUS, % (NaN: unknown, or the vehicle says −1)."""
         self.global_position = np.full((n, 3), np.nan)
         """lat (deg), lon (deg), alt AMSL (m) of the latest GLOBAL_POSITION_INT."""
         self.origin_enu = np.zeros((n, 3))
@@ -183,6 +186,8 @@ class FleetState:
             self._global_position(vehicle, m.lat, m.lon, m.alt)
         elif message_id == MSG_EXTENDED_SYS_STATE:
             self.landed_state[vehicle] = m.landed_state
+        elif message_id == MSG_SYS_STATUS:
+            self._battery(vehicle, m.battery_remaining)
         elif message_id == MSG_COMMAND_ACK:
             self.events[vehicle].acks[m.command] = m.result
         elif message_id == MSG_STATUSTEXT:
@@ -190,6 +195,10 @@ class FleetState:
         elif message_id == MSG_PARAM_VALUE:
             name = str(m.param_id).rstrip("\x00")
             self.events[vehicle].parameters[name] = (float(m.param_value), int(m.param_type))
+
+    def _battery(self, vehicle: int, remaining: int) -> None:
+        """SYS_STATUS.battery_remaining, percent (−1: not known)."""
+        self.battery_pct[vehicle] = float(remaining) if 0 <= remaining <= 100 else np.nan
 
     def handle_frame(self, vehicle: int, frame: bytes, message_id: int, component: int) -> None:
         """:meth:`handle` for a checked unsigned frame of one of :data:`RAW_MESSAGE_IDS`, read
@@ -210,6 +219,8 @@ class FleetState:
             self._global_position(vehicle, values[1], values[2], values[3])
         elif message_id == MSG_EXTENDED_SYS_STATE:
             self.landed_state[vehicle] = values[1]
+        elif message_id == MSG_SYS_STATUS:
+            self._battery(vehicle, values[12])
 
     def _attitude(self, vehicle: int, time_boot_ms: int, roll: float, pitch: float, yaw: float, p: float, q: float,
                   r: float) -> None:
