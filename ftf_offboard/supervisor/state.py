@@ -207,7 +207,7 @@ class FleetState:
         unpacker = _RAW_UNPACKERS.get(message_id)
         if unpacker is None:
             return
-        values = unpacker.unpack(padded_payload(frame, unpacker.size))
+        values = unpacker.unpack_from(padded_payload(frame, unpacker.size))
         if message_id == MSG_ATTITUDE:
             self._attitude(vehicle, *values)
         elif message_id == MSG_LOCAL_POSITION_NED:

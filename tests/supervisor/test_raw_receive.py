@@ -64,6 +64,8 @@ def _frames(rng: np.random.Generator) -> list[list[bytes]]:
                 pack(s, codecs[s].attitude_quaternion_encode(time_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                                                              [0.0] * 4)),
                 pack(s, codecs[s].extended_sys_state_encode(0, 2 if k > 5 else 1)),
+                pack(s, codecs[s].sys_status_encode(1, 1, 1, 200, 12000, -1, 100 - k if s != 2 else -1, 0, 0, 0, 0,
+                                                    0, 0, 1, 1, 1)),  # PX4 fills the extensions
             ]
             if k % 3 == 0:
                 frames.append(pack(s, codecs[s].statustext_encode(6, f"line {k}".encode(), 0, 0)))
@@ -100,7 +102,7 @@ async def _receive(raw: bool, tmp: Path, datagrams: list[list[bytes]]) -> dict[s
     result = {
         "arrays": {name: getattr(state, name).copy() for name in (
             "position_ned", "velocity_ned", "euler_ned", "rates_frd", "heartbeats", "landed_state",
-            "global_position", "origin_enu", "messages")},
+            "global_position", "origin_enu", "messages", "battery_pct")},
         "times": (state.position_time_s, state.attitude_time_s),
         "modes": [(m.label, m.armed) if m is not None else None for m in state.modes],
         "rejected": state.rejected_counts(),
