@@ -15,13 +15,13 @@ import asyncio
 import contextlib
 import logging
 import socket
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.errors import UsageError
-from ftf_offboard.mavlink.codec import pack_unsigned
+from ftf_offboard.mavlink.codec import FramePacker, pack_unsigned
 from ftf_offboard.mavlink.transport import Address, LinkCounters, new_codec
 
 log = logging.getLogger(__name__)
@@ -114,22 +114,43 @@ class TcpServerEndpoint:
             return
         deliver_stream_messages(counters, messages, self._on_message, peer)
 
-    def send(self, message: Any, addr: Address | None = None) -> None:
-        """Send ``message`` to the client ``addr``, or to every client connected."""
+    def pack(self, message: Any) -> bytes:
+        """Encode ``message`` as an unsigned MAVLink 2 frame from this endpoint's ids, advancing
+        the sequence (TCP links are never signed)."""
         codec = self.codec
         frame = pack_unsigned(message, codec.seq, codec.srcSystem, codec.srcComponent)
         codec.seq = (codec.seq + 1) % 256
+        return frame
+
+    def pack_fast(self, packer: FramePacker, wire_values: Sequence[Any]) -> bytes:
+        """Like :meth:`pack`, from the payload values in wire order with a prepared packer."""
+        codec = self.codec
+        frame = packer.pack(wire_values, codec.seq, codec.srcSystem, codec.srcComponent)
+        codec.seq = (codec.seq + 1) % 256
+        return frame
+
+    def send(self, message: Any, addr: Address | None = None) -> None:
+        """Send ``message`` to the client ``addr``, or to every client connected."""
+        self.send_frame(self.pack(message), addr)
+
+    def send_frame(self, frame: bytes, addr: Address | None = None) -> None:
+        """Write a packed frame to the client ``addr``, or to every client connected; a client
+        whose write buffer is full misses it (counted as a send error)."""
         targets = [self._clients[addr]] if addr in self._clients else [] if addr is not None else list(self._clients.values())
         sent = False
         for writer in targets:
             if writer.is_closing() or writer.transport.get_write_buffer_size() > _WRITE_BUFFER_LIMIT:
-                counters = self.counters
-                counters.send_errors += 1
+                self.counters.send_errors += 1
                 continue
             writer.write(frame)
             sent = True
         if sent:
             self.counters.messages_sent += 1
+
+    def send_frames(self, frames: Sequence[bytes], addr: Address | None = None) -> None:
+        """Write several packed frames (a stream has no datagrams to fill), in order."""
+        for frame in frames:
+            self.send_frame(frame, addr)
 
     def close(self) -> None:
         """Stop listening and close every connection."""
