@@ -107,9 +107,9 @@ def in_formation(rows: list[dict[str, str]]) -> bool:
     return any(row["phase"] == "formation" for row in rows)
 
 
-def finish(child: Any) -> tuple[int, str]:
-    """Wait for the flight to end; its exit code and stderr."""
-    _, stderr = child.communicate(timeout=WAIT_LIMIT_S)
+def finish(child: Any, timeout_s: float = WAIT_LIMIT_S) -> tuple[int, str]:
+    """Wait (at most ``timeout_s`` of wall time) for the flight to end; its exit code and stderr."""
+    _, stderr = child.communicate(timeout=timeout_s)
     return child.returncode, stderr
 
 

@@ -40,13 +40,21 @@ def _impaired_fleet(children, tmp_path: Path, duration_s: float, impairment: Imp
     return proxy, flight, run_dir
 
 
+LOSSY_LOCKSTEP_WAIT_LIMIT_S = 480.0
+"""Wall time a 20 %-loss lockstep flight may take: every telemetry datagram the proxy drops costs
+the supervisor its full wait for that sample (0.25 s of wall time, VehicleClock) while the
+simulator waits for the next setpoint, so this flight is slow by construction (170–200 s
+here), whatever the machine's speed."""
+
+
+@pytest.mark.timeout(600)
 def test_twenty_percent_loss_is_reported_for_every_vehicle_and_the_flight_still_lands_everyone(children, tmp_path: Path) -> None:
     # At 20 % loss the paper's cascade can sit on the tilt limit (docs/supervisor.md, "Link
     # quality"), which the convergence monitor would land as a failure: here it only warns,
     # so the flight's outcome is the link-quality policy's.
     proxy, flight, run_dir = _impaired_fleet(children, tmp_path, 15.0, Impairment(loss=0.2), monitor="warn")
     try:
-        code, stderr = finish(flight)
+        code, stderr = finish(flight, LOSSY_LOCKSTEP_WAIT_LIMIT_S)
     finally:
         proxy.close()
     summary = run_summary(run_dir)
