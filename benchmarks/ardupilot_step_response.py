@@ -90,19 +90,9 @@ def fly_sequence(client: ArduPilotStepClient) -> InnerLoopFigures:
     """Wait for the EKF, take off in GUIDED_NOGPS, the roll, pitch, yaw and thrust steps, LAND."""
     try:
         client.wait_for_position()
-        client._receive()
-        client.fly(0.1, 0.0, 0.0, 0.0, 0.0)
-        yaw = float(client.euler[2])
-        client.takeoff(yaw)
-        roll = client.attitude_step(0, yaw)
-        pitch = client.attitude_step(1, yaw)
-        yaw_step = client.attitude_step(2, yaw)
-        hover = client.hover_thrust()
-        climb = client.thrust_step(yaw)
-        client.land()
+        return step_response.step_sequence(client)
     finally:
         client.close()
-    return InnerLoopFigures(roll, pitch, yaw_step, climb, hover)
 
 
 def measure_real(first: int) -> InnerLoopFigures:

@@ -256,21 +256,26 @@ class StepClient:
         self.link.close()
 
 
+def step_sequence(client: StepClient) -> InnerLoopFigures:
+    """Take off, the roll, pitch, yaw and thrust steps, land: the sequence every autopilot flies."""
+    client._receive()
+    client.fly(0.1, 0.0, 0.0, 0.0, 0.0)
+    yaw = float(client.euler[2])
+    client.takeoff(yaw)
+    roll = client.attitude_step(0, yaw)
+    pitch = client.attitude_step(1, yaw)
+    yaw_step = client.attitude_step(2, yaw)
+    hover = client.hover_thrust()
+    climb = client.thrust_step(yaw)
+    client.land()
+    return InnerLoopFigures(roll, pitch, yaw_step, climb, hover)
+
+
 def measure(listen_port: int, host: str = "127.0.0.1") -> InnerLoopFigures:
     """Fly the whole sequence against the vehicle that sends to ``host:listen_port``."""
     client = StepClient(listen_port, host)
     try:
-        client._receive()
-        client.fly(0.1, 0.0, 0.0, 0.0, 0.0)
-        yaw = float(client.euler[2])
-        client.takeoff(yaw)
-        roll = client.attitude_step(0, yaw)
-        pitch = client.attitude_step(1, yaw)
-        yaw_step = client.attitude_step(2, yaw)
-        hover = client.hover_thrust()
-        climb = client.thrust_step(yaw)
-        client.land()
-        return InnerLoopFigures(roll, pitch, yaw_step, climb, hover)
+        return step_sequence(client)
     finally:
         client.close()
 
