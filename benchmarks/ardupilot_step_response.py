@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -29,6 +27,7 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks import step_response
+from benchmarks.inner_loop import running_simulator
 from benchmarks.step_response import InnerLoopFigures, StepClient, StepFigures
 from ftf_offboard.ports import free_tcp_port, free_udp_port_block
 
@@ -110,20 +109,9 @@ def measure_builtin(inner_loop: str = "ardupilot") -> InnerLoopFigures:
     """``ftf-offboard sim --autopilot ardupilot --lockstep --inner-loop INNER_LOOP`` on a free TCP
     port (GUID_OPTIONS=8), the same client and sequence, stopped afterwards."""
     udp, tcp = free_udp_port_block(2), free_tcp_port()
-    argv = [sys.executable, "-m", "ftf_offboard.cli", "sim", "--autopilot", "ardupilot", "--tcp-base-port", str(tcp),
-            "--target-base-port", str(udp), "--bind-base-port", str(udp + 1), "--lockstep", "--inner-loop", inner_loop,
-            "--param", "GUID_OPTIONS=8"]
-    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                             start_new_session=True)
-    try:
-        line = child.stdout.readline() if child.stdout else ""
-        if not line.startswith("ready:"):
-            raise RuntimeError(f"ftf-offboard sim did not start: {line!r}")
+    with running_simulator("--autopilot", "ardupilot", "--tcp-base-port", str(tcp), "--target-base-port", str(udp),
+                           "--bind-base-port", str(udp + 1), "--inner-loop", inner_loop, "--param", "GUID_OPTIONS=8"):
         return fly_sequence(ArduPilotStepClient(tcp))
-    finally:
-        os.killpg(child.pid, signal.SIGTERM)
-        child.wait(10)
 
 
 def summary(figures: InnerLoopFigures) -> dict[str, object]:

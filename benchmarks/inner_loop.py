@@ -16,6 +16,8 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 if __package__ in (None, ""):
@@ -46,11 +48,11 @@ def measure_real_px4(instance: int = DEFAULT_PX4_INSTANCE, speed: float = 1.0) -
         subprocess.run([str(PX4_SIH), "stop", directory], check=False, capture_output=True)
 
 
-def measure_builtin(inner_loop: str) -> InnerLoopFigures:
-    """Start ``ftf-offboard sim --lockstep --inner-loop INNER_LOOP`` on free ports, fly, stop it."""
-    base = free_udp_port_block(2)
-    argv = [sys.executable, "-m", "ftf_offboard.cli", "sim", "--target-base-port", str(base),
-            "--bind-base-port", str(base + 1), "--gcs-port", "0", "--lockstep", "--inner-loop", inner_loop]
+@contextmanager
+def running_simulator(*options: str) -> Iterator[None]:
+    """``ftf-offboard sim --lockstep --gcs-port 0 OPTIONS`` until the block ends (then stopped);
+    entered once it prints ``ready:``."""
+    argv = [sys.executable, "-m", "ftf_offboard.cli", "sim", "--gcs-port", "0", "--lockstep", *options]
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                              start_new_session=True)
@@ -58,10 +60,18 @@ def measure_builtin(inner_loop: str) -> InnerLoopFigures:
         line = child.stdout.readline() if child.stdout else ""
         if not line.startswith("ready:"):
             raise RuntimeError(f"ftf-offboard sim did not start: {line!r}")
-        return measure(base)
+        yield
     finally:
         os.killpg(child.pid, signal.SIGTERM)
         child.wait(10)
+
+
+def measure_builtin(inner_loop: str) -> InnerLoopFigures:
+    """Start ``ftf-offboard sim --lockstep --inner-loop INNER_LOOP`` on free ports, fly, stop it."""
+    base = free_udp_port_block(2)
+    with running_simulator("--target-base-port", str(base), "--bind-base-port", str(base + 1),
+                           "--inner-loop", inner_loop):
+        return measure(base)
 
 
 def table(columns: dict[str, InnerLoopFigures]) -> str:
