@@ -42,9 +42,10 @@ def _impaired_fleet(children, tmp_path: Path, duration_s: float, impairment: Imp
 
 LOSSY_LOCKSTEP_WAIT_LIMIT_S = 480.0
 """Wall time a 20 %-loss lockstep flight may take: every telemetry datagram the proxy drops costs
-the supervisor its full wait for that sample (0.25 s of wall time, VehicleClock) while the
-simulator waits for the next setpoint, so this flight is slow by construction (170–200 s
-here), whatever the machine's speed."""
+the supervisor a wait for that sample (VehicleClock: 0.05 s after the other vehicles' samples
+of the period arrived, 0.25 s when all three are lost) while the simulator waits for the next
+setpoint, so this flight is slow by construction (146 s here with three other sessions' work on
+2 cores; 170–200 s when every lost sample cost 0.25 s), whatever the machine's speed."""
 
 
 @pytest.mark.timeout(600)

@@ -17,6 +17,10 @@ it is and waits on it for the next tick.
 A vehicle that does not reach the target within ``max_wait_wall_s`` of wall time is marked
 *lagging* and no longer waited for until it catches up: one lost link costs one short wall wait,
 not one per tick; its telemetry then ages in vehicle time and the staleness failsafe removes it.
+Once some participants have reached the target, the rest get only ``straggler_grace_wall_s``
+after the latest arrival: one simulator sends every vehicle's sample of a period in one burst,
+so a vehicle that is not in it lost its datagram, and waiting the whole ``max_wait_wall_s`` for
+it made a 20 %-loss lockstep flight spend most of its wall time waiting for lost samples.
 When no participant reports at all (every link silent), time falls back to wall time, as the
 simulator itself does when nothing streams, so timeouts still fire.
 """
@@ -94,22 +98,25 @@ class VehicleClock:
         vehicle_count: number of vehicles, indexed 0..vehicle_count−1.
         max_wait_wall_s: the longest wall time one wait spends for a vehicle before marking it
             lagging (the simulator drops a silent vehicle from its lockstep set after 0.25 s).
+        straggler_grace_wall_s: once a participant has reached a wait's target, the wall time
+            the others still get after the latest arrival before they are marked lagging.
         silence_wall_s: wall time without any sample from any vehicle after which the clock
             advances with wall time.
     """
 
     def __init__(self, vehicle_count: int, max_wait_wall_s: float = 0.25,
-                 silence_wall_s: float = 1.0) -> None:
+                 silence_wall_s: float = 1.0, straggler_grace_wall_s: float = 0.05) -> None:
         self._latest = [float("-inf")] * vehicle_count
         self._lagging = [False] * vehicle_count
         self._max_wait_wall_s = max_wait_wall_s
+        self._straggler_grace_wall_s = straggler_grace_wall_s
         self._silence_wall_s = silence_wall_s
         self._offsets_s: list[float | None] = [None] * vehicle_count
         self._now = 0.0
         self._last_sample_wall = time.monotonic()
         self._target = float("inf")
         self._pending: set[int] = set()
-        self._reached = asyncio.Event()
+        self._arrival = asyncio.Event()
         self._sample = asyncio.Event()
 
     def now(self) -> float:
@@ -141,8 +148,7 @@ class VehicleClock:
             self._lagging[vehicle] = False
         if vehicle in self._pending and t >= self._target - _TIME_TOLERANCE_S:
             self._pending.discard(vehicle)
-            if not self._pending:
-                self._reached.set()
+            self._arrival.set()
         return t
 
     def shared_offset_s(self) -> float:
@@ -158,22 +164,33 @@ class VehicleClock:
     async def wait_until(self, target_s: float, participants: Iterable[int]) -> float:
         """Wait until every non-lagging participant has a sample at ≥ ``target_s``; return now.
 
-        Participants still short of it after ``max_wait_wall_s`` become lagging. With nobody
-        left to wait for, the wait lasts until any sample reaches the target, or until the
-        links have been silent for ``silence_wall_s``, after which time runs on the wall.
+        Participants still short of it after ``max_wait_wall_s``, or ``straggler_grace_wall_s``
+        after the latest participant reached it, become lagging. With nobody left to wait for,
+        the wait lasts until any sample reaches the target, or until the links have been silent
+        for ``silence_wall_s``, after which time runs on the wall.
         """
-        self._pending = {
-            v for v in participants
-            if not self._lagging[v] and self._latest[v] < target_s - _TIME_TOLERANCE_S
-        }
+        participants = [v for v in participants if not self._lagging[v]]
+        self._pending = {v for v in participants if self._latest[v] < target_s - _TIME_TOLERANCE_S}
         if self._pending:
             self._target = target_s
-            self._reached.clear()
+            started_wall = time.monotonic()
+            give_up_at = started_wall + self._max_wait_wall_s
+            if len(self._pending) < len(participants):
+                give_up_at = min(give_up_at, started_wall + self._straggler_grace_wall_s)
             try:
-                await asyncio.wait_for(self._reached.wait(), self._max_wait_wall_s)
-            except asyncio.TimeoutError:
-                for vehicle in self._pending:
-                    self._lagging[vehicle] = True
+                while self._pending:
+                    remaining = give_up_at - time.monotonic()
+                    if remaining <= 0.0:
+                        for vehicle in self._pending:
+                            self._lagging[vehicle] = True
+                        break
+                    self._arrival.clear()
+                    try:
+                        await asyncio.wait_for(self._arrival.wait(), remaining)
+                    except asyncio.TimeoutError:
+                        continue
+                    give_up_at = min(started_wall + self._max_wait_wall_s,
+                                     time.monotonic() + self._straggler_grace_wall_s)
             finally:
                 self._pending = set()
                 self._target = float("inf")

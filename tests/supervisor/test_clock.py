@@ -56,3 +56,40 @@ def test_with_every_link_silent_time_falls_back_to_the_wall() -> None:
         return await clock.wait_until(start + 0.05, [0]) - start
 
     assert asyncio.run(scenario()) >= 0.05 - 1e-9
+
+
+def test_once_the_others_have_reached_the_target_a_missing_sample_costs_only_the_straggler_grace() -> None:
+    """Vehicle 1's sample of the period is lost: the wait ends ``straggler_grace_wall_s`` after
+    vehicle 0's arrived (bounded here by 2 s of wall time against a 60 s ``max_wait_wall_s``),
+    vehicle 1 is lagging until its next sample catches up, and vehicle 0 is not."""
+    async def scenario() -> tuple[float, bool, bool, bool]:
+        clock = VehicleClock(2, max_wait_wall_s=60.0, straggler_grace_wall_s=0.02)
+        clock.observe(0, 5.0)
+        clock.observe(1, 5.0)
+        start = clock.now()
+        asyncio.get_running_loop().call_later(0.01, clock.observe, 0, 5.02)
+        now = await asyncio.wait_for(clock.wait_until(start + 0.02, [0, 1]), 2.0)
+        lagging_after_loss = clock.is_lagging(1)
+        clock.observe(1, 5.02)
+        return now - start, lagging_after_loss, clock.is_lagging(1), clock.is_lagging(0)
+
+    advanced, lagging_after_loss, lagging_after_catch_up, first_lagging = asyncio.run(scenario())
+    assert abs(advanced - 0.02) < 1e-9
+    assert lagging_after_loss and not lagging_after_catch_up and not first_lagging
+
+
+def test_arrivals_spread_over_the_grace_keep_the_wait_going_until_every_participant_reports() -> None:
+    """The grace counts from the latest arrival, not the first: three samples 100 ms apart with a
+    150 ms grace all make the wait (the last comes 200 ms after the first), and nobody is lagging."""
+    async def scenario() -> list[bool]:
+        clock = VehicleClock(3, max_wait_wall_s=60.0, straggler_grace_wall_s=0.15)
+        for vehicle in range(3):
+            clock.observe(vehicle, 1.0)
+        start = clock.now()
+        loop = asyncio.get_running_loop()
+        for vehicle in range(3):
+            loop.call_later(0.005 + 0.1 * vehicle, clock.observe, vehicle, 1.02)
+        await asyncio.wait_for(clock.wait_until(start + 0.02, [0, 1, 2]), 2.0)
+        return [clock.is_lagging(vehicle) for vehicle in range(3)]
+
+    assert asyncio.run(scenario()) == [False, False, False]
