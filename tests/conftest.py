@@ -33,6 +33,19 @@ def compiled_sim_kernel() -> None:
 
     Fleet(np.zeros((1, 3)), [1], {}, SimClock(1000, 1.0))
 
+REAL_AUTOPILOT_MARKERS = ("real_px4", "real_ardupilot")
+"""Markers of the tests that fly the real autopilots of ../shared: their instance numbers and
+ports are fixed, so they run one at a time, in one pytest-xdist worker."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Put every real-autopilot test into one xdist group (``--dist loadgroup`` runs a group in
+    one worker, in order); the other tests spread over the workers."""
+    for item in items:
+        if any(item.get_closest_marker(marker) for marker in REAL_AUTOPILOT_MARKERS):
+            item.add_marker(pytest.mark.xdist_group("real_autopilots"))
+
+
 @pytest.fixture
 def udp_ports() -> "type[free_udp_port_block]":
     """:func:`ftf_offboard.ports.free_udp_port_block`, as a fixture."""
