@@ -35,6 +35,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fly": ("ftf_offboard.supervisor.cli", "fly a formation from a TOML config"),
     "agent": ("ftf_offboard.supervisor.agent_cli", "fly one vehicle of a formation as a distributed agent over MQTT"),
     "impair": ("ftf_offboard.impair", "relay UDP between supervisor and vehicles with seeded loss, delay and bursts"),
+    "provision-signing": ("ftf_offboard.provision",
+                          "give each vehicle the config's MAVLink 2 signing key (SETUP_SIGNING) and check it signs"),
     "check": ("ftf_offboard.check", "validate a TOML config and print what it describes"),
     "plot": ("ftf_offboard.plot", "draw the paper's figures from a run directory's logs"),
 }

@@ -99,12 +99,33 @@ def new_codec(source_system: int, source_component: int, signing_key: bytes | No
     codec = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
     codec.robust_parsing = True
     if signing_key is not None:
-        if len(signing_key) != 32:
-            raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(signing_key)}")
-        codec.signing.secret_key = bytes(signing_key)
-        codec.signing.sign_outgoing = True
-        codec.signing.timestamp = signing_timestamp_now()
+        configure_signing(codec, signing_key, signing_timestamp_now())
     return codec
+
+
+def configure_signing(codec: Any, signing_key: bytes | None, timestamp: int,
+                      accept_unsigned_ids: Collection[int] = ()) -> None:
+    """Switch a pymavlink codec's MAVLink 2 signing on with ``signing_key`` (32 bytes) from
+    ``timestamp`` (10 µs units since 2015), or off with None.
+
+    With a key, outgoing frames are signed and incoming ones must carry a valid signature,
+    except the message ids in ``accept_unsigned_ids`` (PX4 lets HEARTBEAT and RADIO_STATUS in
+    unsigned).
+    """
+    signing = codec.signing
+    if signing_key is None:
+        signing.secret_key = None
+        signing.sign_outgoing = False
+        signing.allow_unsigned_callback = None
+        return
+    if len(signing_key) != 32:
+        raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(signing_key)}")
+    signing.secret_key = bytes(signing_key)
+    signing.sign_outgoing = True
+    signing.timestamp = int(timestamp)
+    signing.stream_timestamps = {}
+    allowed = frozenset(accept_unsigned_ids)
+    signing.allow_unsigned_callback = (lambda _codec, message_id: message_id in allowed) if allowed else None
 
 
 def _classify_rejection(reason: str) -> str:
@@ -323,6 +344,15 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
     def signing(self) -> bool:
         """True when this endpoint signs what it sends (and requires signatures)."""
         return self._signing
+
+    def set_signing(self, signing_key: bytes | None, timestamp: int | None = None,
+                    accept_unsigned_ids: Collection[int] = ()) -> None:
+        """Sign and check from now on with ``signing_key`` (None: stop signing), counting from
+        ``timestamp`` (default: now), as a vehicle does on SETUP_SIGNING; the socket, its peers
+        and the sequence numbers stay (:func:`configure_signing`)."""
+        configure_signing(self.codec, signing_key, signing_timestamp_now() if timestamp is None else timestamp,
+                          accept_unsigned_ids)
+        self._signing = signing_key is not None
 
     def pack_fast(self, packer: FramePacker, wire_values: Sequence[Any]) -> bytes:
         """Like :meth:`pack_wire_values` with a prepared :class:`~ftf_offboard.mavlink.codec.FramePacker`."""

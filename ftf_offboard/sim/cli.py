@@ -48,7 +48,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="physics and attitude-loop rate (default 1000)")
     parser.add_argument("--no-disturbances", action="store_true", help="switch the paper's disturbances off")
     parser.add_argument("--signing-key", default=None, metavar="HEX",
-                        help="MAVLink 2 signing key, 64 hex digits: reject unsigned frames")
+                        help="MAVLink 2 signing key, 64 hex digits, as if provisioned: sign, and reject unsigned "
+                             "frames but HEARTBEAT and RADIO_STATUS (without it a vehicle takes its key from "
+                             "SETUP_SIGNING: 'ftf-offboard provision-signing')")
     parser.add_argument("--autopilot", choices=AUTOPILOTS, default=AUTOPILOT_PX4,
                         help="px4: behave as PX4 v1.16 (default); ardupilot: as ArduCopter 4.7 (modes, arming, "
                              "GUIDED_NOGPS, parameters, streams; docs/sim.md)")

@@ -43,7 +43,7 @@ from ftf_offboard.sim.personality import (
 )
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
-from ftf_offboard.sim.vehicle import COMPONENT_ID, Link, Vehicle
+from ftf_offboard.sim.vehicle import COMPONENT_ID, UNSIGNED_ALLOWED_IDS, Link, Vehicle
 
 MAX_SYSTEM_ID = 254
 MAX_SPEED_FACTOR = 1000.0
@@ -82,8 +82,10 @@ class SwarmOptions:
             waiting for it, s.
         physics_rate_hz: physics and attitude-loop rate (≥ 500, dividing 1 000 000).
         disturbances: apply the paper's disturbance torques (SIM_DIST_* amplitudes).
-        signing_key: 32-byte MAVLink 2 signing key; when set, unsigned or wrongly signed frames
-            are rejected and counted, and everything sent is signed.
+        signing_key: 32-byte MAVLink 2 signing key, as if provisioned before boot; when set,
+            unsigned (HEARTBEAT and RADIO_STATUS excepted) or wrongly signed frames are rejected
+            and counted, and everything sent is signed. Without it a vehicle takes its key from
+            SETUP_SIGNING (:mod:`ftf_offboard.sim.vehicle`).
         params: parameter overrides applied to every vehicle, by name.
         inner_loop: ``"px4"`` (PX4 v1.16's attitude/rate controllers on SIH's airframe, with
             drag), ``"paper"`` (the paper's observer (24) and law (27) on its model (2), (3)) or
@@ -268,8 +270,10 @@ class Swarm:
 
         endpoint = await MavlinkEndpoint.open(
             source_system=vehicle.system_id, source_component=COMPONENT_ID, on_message=deliver, local=local,
-            remote=remote, signing_key=self.options.signing_key,
+            remote=remote,
         )
+        if self.options.signing_key is not None:
+            endpoint.set_signing(self.options.signing_key, accept_unsigned_ids=UNSIGNED_ALLOWED_IDS)
         self._endpoints.append(endpoint)
         link = Link(endpoint, StreamSchedule(rates, self.clock.now_us), self.options.pack_datagrams)
         holder.append(link)

@@ -4,6 +4,14 @@ Incoming messages are routed by ``target_system`` (messages for another system a
 counted, so several vehicles can share one link) and parsed NaN-safe; every command gets a
 COMMAND_ACK from compid 1 addressed to its sender. Setpoints are converted from NED/FRD into the
 world ENU/FLU frame here, at the edge, through :mod:`ftf_offboard.frames`.
+
+SETUP_SIGNING (MAVLink 2 signing, msg 256) is taken as PX4's spec-aligned signing control
+(``mavlink_sign_control.cpp``, after v1.16) takes it: on any link, the first key unsigned (trust
+on first use), later ones only signed with the current key (the link refuses anything else
+unsigned, HEARTBEAT and RADIO_STATUS excepted); the key then holds on every UDP link of the
+vehicle at once (PX4 keeps one key file for all its MAVLink instances), for as long as the
+process runs (PX4 persists it on the SD card). An all-zero key with timestamp 0 switches signing
+off, and only in a signed message.
 """
 
 from __future__ import annotations
@@ -38,6 +46,10 @@ from ftf_offboard.sim.wire import telemetry_frames
 
 COMPONENT_ID = 1
 """The autopilot's component id (MAV_COMP_ID_AUTOPILOT1)."""
+UNSIGNED_ALLOWED_IDS = (mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS)
+"""What a signing vehicle still accepts unsigned (PX4's ``unsigned_messages``: link discovery
+and radios, which cannot sign)."""
+SIGNING_KEY_BYTES = 32
 STATUSTEXT_CHUNK_CHARS = 50
 
 _ATT_IGNORE_ROLL_RATE = 1
@@ -71,6 +83,8 @@ class VehicleCounters:
     invalid: int = 0
     commands: int = 0
     setpoints: int = 0
+    signing_setups: int = 0
+    """SETUP_SIGNING messages that set or cleared the key."""
 
     def as_dict(self) -> dict[str, int]:
         """The counters as a plain dict."""
@@ -440,6 +454,22 @@ class Vehicle:
             addr,
         )
 
+    def _setup_signing(self, link: Link, message: Any, addr: Address) -> None:
+        if message.target_component not in (0, COMPONENT_ID) or any(
+                not isinstance(each.endpoint, MavlinkEndpoint) for each in self.links):
+            self.counters.invalid += 1  # not for the autopilot, or a TCP link that cannot sign
+            return
+        key = bytes(message.secret_key)
+        if len(key) != SIGNING_KEY_BYTES:
+            self.counters.invalid += 1
+            return
+        # A signing link has already refused an unsigned SETUP_SIGNING (it is not among
+        # UNSIGNED_ALLOWED_IDS): re-keying or switching off takes the current key.
+        blank = message.initial_timestamp == 0 and not any(key)
+        for each in self.links:
+            each.endpoint.set_signing(None if blank else key, message.initial_timestamp, UNSIGNED_ALLOWED_IDS)
+        self.counters.signing_setups += 1
+
     def _mission_request_list(self, link: Link, message: Any, addr: Address) -> None:
         link.endpoint.send(
             mavlink.MAVLink_mission_count_message(
@@ -470,5 +500,6 @@ _HANDLERS: dict[int, _Handler] = {
     mavlink.MAVLINK_MSG_ID_PING: _Handler(Vehicle._ping, broadcast_ok=True),
     mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _Handler(Vehicle._mission_request_list),
     mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _Handler(Vehicle._file_transfer),
+    mavlink.MAVLINK_MSG_ID_SETUP_SIGNING: _Handler(Vehicle._setup_signing),
 }
 """Messages the vehicle acts on; everything else is counted as not handled."""

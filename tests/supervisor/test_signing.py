@@ -168,3 +168,52 @@ def test_the_key_is_read_and_never_in_repr(monkeypatch) -> None:
     assert vehicle.signing_key == bytes.fromhex(KEY)
     assert KEY not in repr(vehicle) and "7f7f" not in repr(vehicle)
     os.environ.pop(ENV, None)
+
+
+def _provision(children, config: Path, *args: str) -> tuple[int, str, str]:
+    child = children.ftf_offboard("provision-signing", str(config), *args)
+    out, err = child.communicate(timeout=120)
+    return child.returncode, out, err
+
+
+def test_provisioning_gives_unsigned_vehicles_the_key_and_then_they_fly_signed(children, tmp_path: Path,
+                                                                                monkeypatch) -> None:
+    base = free_udp_port_block(6)
+    monkeypatch.setenv(ENV, KEY)
+    start_simulator(children, base, base + 3)  # no key: the vehicles do not sign
+    config = _signed_config(tmp_path, base)
+    code, out, err = _provision(children, config)
+    assert code == 0, (out, err)
+    lines = out.splitlines()
+    assert len(lines) == 3 and all("provisioned: it now signs its heartbeats with the config's key" in line
+                                   for line in lines), out
+    assert KEY not in out + err and KEY[:16] not in out + err
+    state, _, heard = _hear(config)  # the supervisor's strict links: signed frames only
+    assert all(state.heartbeats > 0)
+    assert state.events[0].acks.get(MAV_CMD_SET_MESSAGE_INTERVAL) == 0
+    assert heard["hints"] == {0: "", 1: "", 2: ""}
+    code, out, _ = _provision(children, config, "--vehicle", "uav2")
+    assert code == 0 and out.strip().endswith("uav2 (system 2, udpin://127.0.0.1:%d): already signing with the "
+                                              "config's key" % (base + 1)), out
+
+
+def test_provisioning_names_a_vehicle_that_signs_with_another_key(children, tmp_path: Path, monkeypatch) -> None:
+    base = free_udp_port_block(6)
+    monkeypatch.setenv(ENV, OTHER_KEY)
+    start_simulator(children, base, base + 3, signing_key=KEY)
+    code, out, _ = _provision(children, _signed_config(tmp_path, base), "--timeout-s", "2")
+    assert code == 1
+    assert all("it signs with another key" in line for line in out.splitlines()), out
+
+
+def test_provisioning_without_vehicles_or_keys_says_so_in_one_line(children, tmp_path: Path, monkeypatch) -> None:
+    base = free_udp_port_block(6)
+    monkeypatch.setenv(ENV, KEY)
+    code, out, _ = _provision(children, _signed_config(tmp_path, base), "--timeout-s", "0.5", "--vehicle", "uav1")
+    assert code == 1 and out.count("\n") == 1 and "no heartbeat from component 1 within 0.5 s" in out
+    for args, expected in ((("--vehicle", "uav9"), "--vehicle 'uav9': no such vehicle"),
+                           (("--timeout-s", "nan"), "--timeout-s must be in (0, 600] s")):
+        code, _, err = _provision(children, _signed_config(tmp_path, base), *args)
+        assert code == 2 and expected in err and err.count("\n") == 1, err
+    code, _, err = _provision(children, _signed_config(tmp_path, base, env=None))
+    assert code == 2 and "no vehicle in the config has a signing key" in err and err.count("\n") == 1
