@@ -183,7 +183,7 @@ def describe(vehicle: _Vehicle, timeout_s: float) -> str:
                 "(clear it on the vehicle, or put its current key in the config)")
     return (f"{where}: sent SETUP_SIGNING {vehicle.sent} times, but no heartbeat signed with the key came back "
             f"within {timeout_s:g} s: the vehicle does not take SETUP_SIGNING (PX4 v1.16 has no MAVLink "
-            "signing; docs/security.md)")
+            "signing; docs/supervisor.md)")
 
 
 async def provision(vehicles: list[VehicleConfig], timeout_s: float) -> list[_Vehicle]:
