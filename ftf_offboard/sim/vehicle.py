@@ -182,6 +182,8 @@ class Vehicle:
         lines, self.commander.messages = self.commander.messages, []
         for severity, text in lines:
             chunks = [text[k : k + STATUSTEXT_CHUNK_CHARS] for k in range(0, len(text), STATUSTEXT_CHUNK_CHARS)]
+            if len(chunks) > 1 and len(chunks[-1]) == STATUSTEXT_CHUNK_CHARS:
+                chunks.append("")  # the last chunk is the one with a NUL in it (MAVLink's STATUSTEXT)
             text_id = 0
             if len(chunks) > 1:
                 self._statustext_id = self._statustext_id % 65535 + 1

@@ -452,6 +452,7 @@ class Flight:
                 "armed": bool(mode.armed) if mode else None,
                 "origin_enu_m": state.origin_enu[i].tolist(),
                 "telemetry_rejected": rejected[i],
+                "status_texts_suppressed": state.status_texts[i].suppressed,
                 "setpoints_replaced": int(self._setpoints_replaced[i]),
                 "parameters": sequencer.parameters.values()[i],
             }

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,6 +34,7 @@ from ftf_offboard.frames import GeodeticOrigin
 from ftf_offboard.mavlink.codec import padded_payload
 from ftf_offboard.supervisor.autopilot import Autopilot, VehicleMode
 from ftf_offboard.supervisor.clock import Clock
+from ftf_offboard.supervisor.status_texts import StatusTexts
 
 MSG_HEARTBEAT = 0
 MSG_SYS_STATUS = 1
@@ -115,7 +117,7 @@ class VehicleEvents:
     acks: dict[int, int] = field(default_factory=dict)
     """Latest COMMAND_ACK result by MAV_CMD id."""
     texts: list[str] = field(default_factory=list)
-    """STATUSTEXT messages not yet shown."""
+    """STATUSTEXT lines not yet shown (reassembled and rate-limited: :attr:`FleetState.status_texts`)."""
     parameters: dict[str, tuple[float, int]] = field(default_factory=dict)
     """Latest PARAM_VALUE by parameter name: (value, MAV_PARAM_TYPE)."""
     notes: list[str] = field(default_factory=list)
@@ -168,6 +170,8 @@ class FleetState:
         self.events = [VehicleEvents() for _ in range(n)]
         self.messages = np.zeros(n, dtype=np.int64)
         self.rejected: list[dict[str, int]] = [dict.fromkeys(REJECTION_REASONS, 0) for _ in range(n)]
+        self.status_texts = [StatusTexts() for _ in range(n)]
+        """Per vehicle, its STATUSTEXT chunks being joined and its rate limit (on the monotonic clock)."""
         self._last_position: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)] * n
         """Per vehicle, telemetry samples dropped as implausible, by reason."""
 
@@ -191,10 +195,17 @@ class FleetState:
         elif message_id == MSG_COMMAND_ACK:
             self.events[vehicle].acks[m.command] = m.result
         elif message_id == MSG_STATUSTEXT:
-            self.events[vehicle].texts.append(str(m.text))
+            self._status_text(vehicle, str(m.text), getattr(m, "id", 0), getattr(m, "chunk_seq", 0))
         elif message_id == MSG_PARAM_VALUE:
             name = str(m.param_id).rstrip("\x00")
             self.events[vehicle].parameters[name] = (float(m.param_value), int(m.param_type))
+
+    def _status_text(self, vehicle: int, text: str, text_id: int, chunk_seq: int) -> None:
+        inbox, events = self.status_texts[vehicle], self.events[vehicle]
+        events.texts.extend(inbox.receive(text, text_id, chunk_seq, time.monotonic()))
+        note = inbox.take_announcement()
+        if note is not None:
+            events.notes.append(note)
 
     def _battery(self, vehicle: int, remaining: int) -> None:
         """SYS_STATUS.battery_remaining, percent (−1: not known)."""

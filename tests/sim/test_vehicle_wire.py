@@ -268,3 +268,22 @@ def test_set_mode_message_switches_modes_like_qgroundcontrol() -> None:
         for _ in range(2):
             assert client.heartbeat().custom_mode == Px4Mode.AUTO_LAND.custom_mode, "other system / no custom bit"
         client.close()
+
+
+def test_a_long_statustext_is_chunked_and_a_multiple_of_50_ends_with_an_empty_chunk() -> None:
+    with running_swarm() as (thread, port):
+        client = Client(port)
+        client.heartbeat()
+
+        def say(text: str) -> None:
+            vehicle = thread.swarm.vehicles[0]
+            vehicle.commander.messages.append((mavlink.MAV_SEVERITY_INFO, text))
+            vehicle.send_due(thread.swarm.clock.now_us)
+
+        for text, expected in (("y" * 100, ["y" * 50, "y" * 50, ""]), ("z" * 70, ["z" * 50, "z" * 20])):
+            thread.call(lambda text=text: say(text))
+            chunks = [client.wait("STATUSTEXT") for _ in expected]
+            assert [c.text for c in chunks] == expected
+            assert len({c.id for c in chunks}) == 1 and chunks[0].id != 0
+            assert [c.chunk_seq for c in chunks] == list(range(len(expected)))
+        client.close()
