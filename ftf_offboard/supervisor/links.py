@@ -14,10 +14,12 @@ A vehicle's address is fixed once: a serial device's or a TCP connection's own, 
 HEARTBEAT from its autopilot component (a ``udpout`` remote is where we send from the start).
 Frames carrying its system id from any other address are dropped and counted (``spoofed``, per
 vehicle), the first one noted as an event: anyone on the network can forge a system id, but not
-receive at the vehicle's own address and port. Before that first heartbeat, a UDP vehicle's
-other frames are dropped (``before_heartbeat``), so nothing forged can be cached before the
-vehicle is known. With MAVLink 2 signing (a key in the config) the endpoint also refuses every
-frame without a valid signature.
+receive at the vehicle's own address and port. Until a vehicle's first plausible autopilot
+HEARTBEAT — from its configured component, with an autopilot (not MAV_AUTOPILOT_INVALID) and not
+of MAV_TYPE_GCS, which is what a ground station or a companion sends — every other frame with its
+system id is dropped and counted (``before_heartbeat``), on every kind of connection, so nothing
+(forged or not) is cached, and no UDP address learned, before the vehicle is known. With MAVLink
+2 signing (a key in the config) the endpoint also refuses every frame without a valid signature.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from pymavlink.dialects.v20.common import MAVLINK_MSG_ID_SET_ATTITUDE_TARGET as 
 
 from ftf_offboard.config import VehicleConfig
 from ftf_offboard.errors import UsageError
+from ftf_offboard.mavlink.codec import padded_payload
 from ftf_offboard.mavlink.connection import ConnectionSpec
 from ftf_offboard.mavlink.tcp import TcpEndpoint
 from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
@@ -46,6 +49,10 @@ SUPERVISOR_COMPONENT_ID = 191
 
 _SECONDS_TO_MS = 1000.0
 _MSG_HEARTBEAT = 0
+_MAV_TYPE_GCS = 6
+_MAV_AUTOPILOT_INVALID = 8
+_HEARTBEAT_TYPE_OFFSET = 4
+"""HEARTBEAT's payload: custom_mode (uint32), then type and autopilot (uint8 each)."""
 
 
 Endpoint = MavlinkEndpoint | SerialEndpoint | TcpEndpoint
@@ -76,13 +83,21 @@ class _Route:
     spoofed: int = 0
     """Frames with this vehicle's system id from another address, dropped."""
     before_heartbeat: int = 0
-    """Frames dropped because they came before the vehicle's first heartbeat (UDP)."""
+    """Frames dropped because they came before the vehicle's first plausible autopilot heartbeat."""
+    heard: bool = False
+    """Its first plausible autopilot heartbeat has arrived."""
     signing: bool = False
     """Its connection signs and checks MAVLink 2 signatures."""
     signed_unverified: int = 0
     """Signed frames accepted unchecked because the config has no key for it."""
     sequences: VehicleSequences = field(default_factory=VehicleSequences)
     """Frames received and lost per component, from the MAVLink sequence numbers (link quality)."""
+
+
+def _is_autopilot(mav_type: int, autopilot: int) -> bool:
+    """A HEARTBEAT's type and autopilot fields are an autopilot's (a ground station or companion
+    sends MAV_TYPE_GCS or MAV_AUTOPILOT_INVALID)."""
+    return mav_type != _MAV_TYPE_GCS and autopilot != _MAV_AUTOPILOT_INVALID
 
 
 class Links:
@@ -164,8 +179,10 @@ class Links:
     def _deliver(self, endpoint_index: int, message: Any, address: Address) -> None:
         """Route one incoming message by its source system id."""
         component = message.get_srcComponent()
-        vehicle = self._accept(endpoint_index, message.get_srcSystem(), component, message.get_msgId(),
-                               message.get_seq(), address)
+        message_id = message.get_msgId()
+        autopilot_heartbeat = message_id == _MSG_HEARTBEAT and _is_autopilot(message.type, message.autopilot)
+        vehicle = self._accept(endpoint_index, message.get_srcSystem(), component, message_id,
+                               message.get_seq(), address, autopilot_heartbeat)
         if vehicle is None:
             return
         route = self._routes[vehicle]
@@ -183,7 +200,12 @@ class Links:
     def _deliver_frame(self, endpoint_index: int, frame: bytes, message_id: int, address: Address) -> None:
         """:meth:`_deliver` for a checked unsigned frame of the streamed telemetry, from its bytes."""
         component = frame[6]
-        vehicle = self._accept(endpoint_index, frame[5], component, message_id, frame[4], address)
+        autopilot_heartbeat = False
+        if message_id == _MSG_HEARTBEAT:
+            payload = padded_payload(frame, _HEARTBEAT_TYPE_OFFSET + 2)
+            autopilot_heartbeat = _is_autopilot(payload[_HEARTBEAT_TYPE_OFFSET], payload[_HEARTBEAT_TYPE_OFFSET + 1])
+        vehicle = self._accept(endpoint_index, frame[5], component, message_id, frame[4], address,
+                               autopilot_heartbeat)
         if vehicle is None:
             return
         route = self._routes[vehicle]
@@ -193,25 +215,27 @@ class Links:
         self._state.handle_frame(vehicle, frame, message_id, component)
 
     def _accept(self, endpoint_index: int, system_id: int, component: int, message_id: int, sequence: int,
-                address: Address) -> int | None:
-        """The vehicle a frame is from, or None (counted) when it is unrouted, early or spoofed."""
+                address: Address, autopilot_heartbeat: bool) -> int | None:
+        """The vehicle a frame is from, or None (counted) when it is unrouted, early or spoofed.
+        ``autopilot_heartbeat``: the frame is a HEARTBEAT whose type and autopilot say autopilot."""
         vehicle = self._by_endpoint_sysid.get((endpoint_index, system_id))
         if vehicle is None:
             self.unrouted += 1
             return None
         route = self._routes[vehicle]
-        if route.source is None:
-            if message_id != _MSG_HEARTBEAT or component != route.component_id:
-                route.before_heartbeat += 1
-                return None
-            route.source = route.address = address
-        elif address != route.source:
+        if route.source is not None and address != route.source:
             route.spoofed += 1
             if route.spoofed == 1 and self._state is not None:
                 self._state.events[vehicle].notes.append(
                     f"frames with its system id {route.system_id} from {address[0]}:{address[1]}, not its "
                     f"address {route.source[0]}:{route.source[1]}: dropped and counted (links.spoofed in run.json)")
             return None
+        if not route.heard:
+            if not (autopilot_heartbeat and component == route.component_id):
+                route.before_heartbeat += 1
+                return None
+            route.heard = True
+            route.source = route.address = address
         route.sequences.observe(component, sequence)
         return vehicle
 
