@@ -12,7 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import pytest
 
@@ -95,6 +95,18 @@ def start_mosquitto(children: ChildProcesses, directory: str, listener_options: 
 
     ``listener_options``: more lines of mosquitto.conf for the listener (``password_file``,
     ``certfile``…); ``anonymous=False`` refuses clients without credentials.
+    """
+    return start_mosquitto_with_config(
+        children, directory,
+        lambda port: f"per_listener_settings false\nlistener {port} {LOOPBACK}\n{listener_options}\n"
+                     f"allow_anonymous {'true' if anonymous else 'false'}\npersistence false\n")
+
+
+def start_mosquitto_with_config(children: ChildProcesses, directory: str,
+                                config_for_port: Callable[[int], str]) -> tuple[str, int, subprocess.Popen[str]]:
+    """Start a real mosquitto with the mosquitto.conf ``config_for_port(PORT)`` (PORT: a free TCP
+    port of 127.0.0.1 it must listen on) through ``children``, logging into ``directory``;
+    returns once it listens.
 
     Fails (never skips) when mosquitto is missing: CI installs Debian's ``mosquitto``.
     """
@@ -111,8 +123,7 @@ def start_mosquitto(children: ChildProcesses, directory: str, listener_options: 
         # private temporary directory (password file, certificates): stay the test's user.
         if hasattr(os, "geteuid") and os.geteuid() == 0:
             f.write("user root\n")
-        f.write(f"per_listener_settings false\nlistener {port} {LOOPBACK}\n{listener_options}\n"
-                f"allow_anonymous {'true' if anonymous else 'false'}\npersistence false\n")
+        f.write(config_for_port(port))
     log_path = os.path.join(directory, "mosquitto.log")
     with open(log_path, "w", encoding="utf-8") as log_file:
         broker = children.start([binary, "-c", config], stdout=log_file, stderr=subprocess.STDOUT)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import aiomqtt
 import pytest
-from conftest import start_mosquitto
+from tests.conftest import start_mosquitto
 
 from ftf_offboard.bus import Topics
 from ftf_offboard.bus.bridge import BrokerAddress, MqttBridge
