@@ -32,7 +32,7 @@ services:
     image: eclipse-mosquitto:2
     network_mode: host
     volumes:
-      - ./mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+      - ./mosquitto:/mosquitto/config:ro    # mosquitto.conf, acl, passwords (you create it)
 
   supervisor:
     build:
@@ -40,6 +40,8 @@ services:
       dockerfile: docker/Dockerfile
     network_mode: host
     depends_on: [px4_0, px4_1, px4_2, mosquitto]
+    environment:
+      FTF_MQTT_PASSWORD: ${FTF_MQTT_PASSWORD:?export the supervisor's broker password (docker/README.md)}
     volumes:
       - ./runs:/app/runs
     # The supervisor waits for every vehicle's heartbeat and position itself; the sleep gives

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,19 +21,20 @@ SHIPPED_CONFIGS = sorted(
 SECTION4 = REPO / "ftf_offboard" / "data" / "section4.toml"
 
 
-def _check(*args: str) -> subprocess.CompletedProcess[str]:
+def _check(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "ftf_offboard.cli", "check", *args],
-        capture_output=True, text=True, timeout=120, check=False,
+        capture_output=True, text=True, timeout=120, check=False, env=env,
     )
 
 
 @pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=[p.name for p in SHIPPED_CONFIGS])
 def test_every_shipped_config_passes_check(path: Path) -> None:
     # --offline: the shipped configs use PX4's ports 14540+, which tests never bind.
-    result = _check("--offline", "--horizon", "8", str(path))
+    # docker/formation.toml takes the broker password from FTF_MQTT_PASSWORD (compose.yaml sets it).
+    result = _check("--offline", "--horizon", "8", str(path), env={**os.environ, "FTF_MQTT_PASSWORD": "not-shown"})
     assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith(f"{path}: valid")
+    assert result.stdout.startswith(f"{path}: valid") and "not-shown" not in result.stdout
 
 
 def test_builtin_sitl_config_is_the_demos_scenario() -> None:
@@ -110,11 +112,13 @@ def test_check_says_whether_connections_were_probed(tmp_path: Path) -> None:
     assert "connections: not checked (--offline)" in offline.stdout
 
 
-def test_report_names_the_origin_and_the_bus() -> None:
+def test_report_names_the_origin_and_the_bus(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FTF_MQTT_PASSWORD", "not-shown")  # docker/formation.toml's password_env
     config = load_config(REPO / "docker" / "formation.toml", probe_ports=False)
     report = "\n".join(report_lines(config, horizon_s=5.0))
     assert "origin: lat 47.397742°, lon 8.545594°, 488 m AMSL" in report
-    assert "mqtt: mqtt://127.0.0.1:1883, topics under ftf/sitl/" in report
+    assert "mqtt: mqtt://supervisor@127.0.0.1:1883, topics under ftf/sitl/" in report
+    assert "not-shown" not in report
 
 
 def _ring_config(tmp_path: Path, count: int) -> Path:
