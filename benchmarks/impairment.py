@@ -12,7 +12,8 @@ lost sample (up to 0.25 s) before it ticks, which in real time stalls the setpoi
 loss-only rows are flown a second time in lockstep with ``--clock vehicle`` (what the tests
 do: a lost setpoint holds the vehicle's previous one for that period, as a real link would,
 and costs wall time, not simulated time). The link-quality policy is told not to
-land (``link_loss_land_fraction = 1``) and the convergence monitor only to warn, so every flight
+land (``link_loss_land_fraction = 1``, ``link_outages_to_land = 20``, ``link_age_land_s`` the
+0.5 s timeout) and the convergence monitor only to warn, so every flight
 lasts its 40 s and the table shows the law under loss, not the policies.
 
 Printed per cell: the formation's convergence times to 5 cm and 1 cm (max_i ‖e_i‖ first and for
@@ -48,7 +49,9 @@ def _config(directory: Path, supervisor_base: int) -> Path:
     for i in range(COUNT):
         text = text.replace(f"udpin://127.0.0.1:{14540 + i}", f"udpin://127.0.0.1:{supervisor_base + i}")
     assert "[failsafe]" in text
-    text = text.replace("[failsafe]", "[failsafe]\nlink_loss_land_fraction = 1.0", 1)
+    # The link-quality policy only reports: no landing by loss, outages or age (their loosest values).
+    text = text.replace("[failsafe]", "[failsafe]\nlink_loss_land_fraction = 1.0\nlink_outages_to_land = 20\n"
+                        "link_age_land_s = 0.5", 1)
     text += '\n[safety.convergence]\naction = "warn"\n'  # fly the whole 40 s: the table is about the law
     path = directory / "flight.toml"
     path.write_text(text)

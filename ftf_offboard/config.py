@@ -112,6 +112,12 @@ MAX_ACCEL_LIMIT_MPS2 = 100.0
 """Bound on the acceleration limits, m/s² (about 10 g)."""
 ANGLE_RANGE = Range(-360.0, 360.0)
 """Angles in degrees (phases, headings)."""
+LINK_OUTAGE_FRACTION = 0.5
+"""Default ``link_outage_s`` as a fraction of ``telemetry_timeout_s``."""
+LINK_AGE_WARN_FRACTION = 0.3
+"""Default ``link_age_warn_s`` as a fraction of ``telemetry_timeout_s``."""
+LINK_AGE_LAND_FRACTION = 0.5
+"""Default ``link_age_land_s`` as a fraction of ``telemetry_timeout_s``."""
 
 MIN_CONTROL_RATE_HZ = 2.0
 """PX4 leaves OFFBOARD when setpoints arrive slower than 2 Hz (COM_OF_LOSS_T proof of life)."""
@@ -285,13 +291,21 @@ class FailsafeConfig:
     """``telemetry_timeout_s``: link age after which a vehicle leaves the formation;
     ``on_disconnect``: one of :data:`DISCONNECT_POLICIES`; ``link_loss_*``: the link-quality
     policy (:mod:`ftf_offboard.supervisor.link_quality`): the fraction of frames lost over
-    ``link_loss_window_s`` that is reported, and the one that lands the vehicle."""
+    ``link_loss_window_s`` that is reported, and the one that lands the vehicle;
+    ``link_outage_s``, ``link_outages_to_land``, ``link_age_*_s``: bursts and old telemetry
+    (:mod:`ftf_offboard.supervisor.link_outages`), clock seconds; their defaults are
+    :data:`LINK_OUTAGE_FRACTION`, :data:`LINK_AGE_WARN_FRACTION` and
+    :data:`LINK_AGE_LAND_FRACTION` of the telemetry timeout."""
 
     telemetry_timeout_s: float
     on_disconnect: str
     link_loss_warn_fraction: float = 0.1
     link_loss_land_fraction: float = 0.5
     link_loss_window_s: float = 0.5
+    link_outage_s: float = 0.25
+    link_outages_to_land: int = 3
+    link_age_warn_s: float = 0.15
+    link_age_land_s: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -850,19 +864,33 @@ def _safety(table: Table) -> SafetyConfig:
 
 def _failsafe(table: Table, rate_hz: float) -> FailsafeConfig:
     """``[failsafe]``: telemetry timeout (at least two control periods, at most
-    :data:`MAX_TELEMETRY_TIMEOUT_S`) and what to do with followers cut off from the leader."""
+    :data:`MAX_TELEMETRY_TIMEOUT_S`), what to do with followers cut off from the leader, and the
+    link-quality policy (outages and ages at most the telemetry timeout: beyond it the staleness
+    watchdog acts first)."""
+    timeout_s = table.number("telemetry_timeout_s", DEFAULT_TELEMETRY_TIMEOUT_S,
+                             Range(2.0 / rate_hz, MAX_TELEMETRY_TIMEOUT_S))
     failsafe = FailsafeConfig(
-        telemetry_timeout_s=table.number("telemetry_timeout_s", DEFAULT_TELEMETRY_TIMEOUT_S,
-                                         Range(2.0 / rate_hz, MAX_TELEMETRY_TIMEOUT_S)),
+        telemetry_timeout_s=timeout_s,
         on_disconnect=table.string("on_disconnect", "repin", DISCONNECT_POLICIES),
         link_loss_warn_fraction=table.number("link_loss_warn_fraction", 0.1, Range(0.0, 1.0, low_open=True)),
         link_loss_land_fraction=table.number("link_loss_land_fraction", 0.5, Range(0.0, 1.0, low_open=True)),
         link_loss_window_s=table.number("link_loss_window_s", 0.5, Range(0.2, 10.0)),
+        link_outage_s=table.number("link_outage_s", LINK_OUTAGE_FRACTION * timeout_s,
+                                   Range(2.0 / rate_hz, timeout_s)),
+        link_outages_to_land=table.integer("link_outages_to_land", 3, Range(1, 20)),
+        link_age_warn_s=table.number("link_age_warn_s", LINK_AGE_WARN_FRACTION * timeout_s,
+                                     Range(0.0, timeout_s, low_open=True)),
+        link_age_land_s=table.number("link_age_land_s", LINK_AGE_LAND_FRACTION * timeout_s,
+                                     Range(0.0, timeout_s, low_open=True)),
     )
     if failsafe.link_loss_land_fraction < failsafe.link_loss_warn_fraction:
         raise table.error("link_loss_land_fraction",
                           f"{failsafe.link_loss_land_fraction:g} is below link_loss_warn_fraction "
                           f"{failsafe.link_loss_warn_fraction:g}: a link would be landed before it is reported")
+    if failsafe.link_age_land_s < failsafe.link_age_warn_s:
+        raise table.error("link_age_land_s",
+                          f"{failsafe.link_age_land_s:g} is below link_age_warn_s "
+                          f"{failsafe.link_age_warn_s:g}: a link would be landed before it is reported")
     table.finish()
     return failsafe
 

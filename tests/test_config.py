@@ -97,6 +97,8 @@ def test_valid_config_loads_into_dataclasses(tmp_path: Path, ports: dict[str, in
     assert config.failsafe.telemetry_timeout_s == 0.5 and config.failsafe.on_disconnect == "repin"
     assert (config.failsafe.link_loss_warn_fraction, config.failsafe.link_loss_land_fraction,
             config.failsafe.link_loss_window_s) == (0.1, 0.5, 0.5)
+    assert (config.failsafe.link_outage_s, config.failsafe.link_outages_to_land, config.failsafe.link_age_warn_s,
+            config.failsafe.link_age_land_s) == (0.25, 3, 0.15, 0.25)  # fractions of the 0.5 s timeout
     assert config.yaw.policy == "fixed" and config.yaw.yaw_rad == 0.0
     assert config.origin is None
 
@@ -256,6 +258,14 @@ BAD_CONFIGS = [
      "failsafe.link_loss_land_fraction: 0.3 is below link_loss_warn_fraction 0.6"),
     ("link window that never fills", _append("[failsafe]\nlink_loss_window_s = 1e9"),
      "failsafe.link_loss_window_s: expected a number in [0.2, 10], got 1000000000.0"),
+    ("outage longer than the watchdog", _append("[failsafe]\nlink_outage_s = 1.0"),
+     "failsafe.link_outage_s: expected a number in [0.04, 0.5], got 1"),
+    ("outage landing switched off", _append("[failsafe]\nlink_outages_to_land = 0"),
+     "failsafe.link_outages_to_land: expected an integer in [1, 20], got 0"),
+    ("age landing beyond the watchdog", _append("[failsafe]\nlink_age_land_s = 1e300"),
+     "failsafe.link_age_land_s: expected a number in (0, 0.5], got 1e+300"),
+    ("age landing before warning", _append("[failsafe]\nlink_age_warn_s = 0.3\nlink_age_land_s = 0.2"),
+     "failsafe.link_age_land_s: 0.2 is below link_age_warn_s 0.3: a link would be landed before it is reported"),
     ("minimum altitude that disables the floor", _append("[safety]\nmin_altitude_m = -1e300"),
      "safety.min_altitude_m: expected a number in [-1, 50), got -1e+300"),
     ("gain that overflows", _replace("kp = 3.5", "kp = 1e308"),

@@ -20,8 +20,10 @@ seconds of clock time, once at least :data:`MIN_WINDOW_FRAMES` frames were expec
 fraction of a handful of frames says nothing). It crosses ``warn_fraction``: one event; it
 falls back under half of it: another; it reaches ``land_fraction``: the vehicle is taken out of
 the formation and landed (:meth:`Sequencer.request_leave`), the others regroup as after a link
-loss. Only the downlink (vehicle → supervisor) is measured: MAVLink has no acknowledgement of
-setpoints, so a link lossy only towards the vehicle shows as its formation error, not here.
+loss. Bursts the average hides and telemetry that is always old are judged from the telemetry
+age by :mod:`ftf_offboard.supervisor.link_outages`, with the same events and landing. Only the
+downlink (vehicle → supervisor) is measured: MAVLink has no acknowledgement of setpoints, so a
+link lossy only towards the vehicle shows as its formation error, not here.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from ftf_offboard.supervisor.link_outages import OutagePolicy, OutageTracker
 
 if TYPE_CHECKING:
     from ftf_offboard.config import FailsafeConfig
@@ -149,17 +153,21 @@ class VehicleSequences:
 
 @dataclass(frozen=True)
 class LinkPolicy:
-    """The config's link-quality policy (``[failsafe]`` ``link_loss_*``)."""
+    """The config's link-quality policy (``[failsafe]`` ``link_loss_*``, and ``outages``: its
+    ``link_outage*`` and ``link_age_*`` keys)."""
 
     warn_fraction: float = 0.1
     land_fraction: float = 0.5
     window_s: float = 0.5
+    outages: OutagePolicy = OutagePolicy()
 
 
 def policy_of(failsafe: FailsafeConfig) -> LinkPolicy:
     """The config's ``[failsafe]`` link-loss keys as a :class:`LinkPolicy`."""
+    outages = OutagePolicy(failsafe.link_outage_s, failsafe.link_outages_to_land, failsafe.link_age_warn_s,
+                           failsafe.link_age_land_s, failsafe.link_loss_window_s)
     return LinkPolicy(failsafe.link_loss_warn_fraction, failsafe.link_loss_land_fraction,
-                      failsafe.link_loss_window_s)
+                      failsafe.link_loss_window_s, outages)
 
 
 @dataclass(frozen=True)
@@ -190,6 +198,7 @@ class LinkQualityMonitor:
         self.names = names
         self.policy = policy
         self._tracks = [_Track() for _ in sequences]
+        self._outages = [OutageTracker(name, policy.outages) for name in names]
 
     def update(self, now_s: float, ages_s: np.ndarray, flying: list[bool]) -> list[Finding]:
         """Advance the windows to ``now_s`` (clock time); ``ages_s``: each vehicle's telemetry
@@ -201,6 +210,12 @@ class LinkQualityMonitor:
             age = float(ages_s[i])
             if math.isfinite(age) and age > track.worst_age_s:
                 track.worst_age_s = age
+            for text, land in self._outages[i].update(now_s, age, flying[i]):
+                if not land:
+                    findings.append(Finding(i, text))
+                elif not track.landed:
+                    track.landed = True
+                    findings.append(Finding(i, text, land=True))
             received, lost = sequences.totals()
             history = track.history
             history.append((now_s, received, lost))
@@ -255,9 +270,10 @@ class LinkQualityMonitor:
         """For run.json: per vehicle the whole flight's counts, the windowed loss now and at
         worst, the worst telemetry age, and the state of the policy."""
         vehicles = {}
-        for name, sequences, track in zip(self.names, self.sequences, self._tracks):
+        for name, sequences, track, outages in zip(self.names, self.sequences, self._tracks, self._outages):
             vehicles[name] = {
                 **sequences.as_dict(),
+                **outages.summary(),
                 "window_loss_fraction": track.loss,
                 "worst_window_loss_fraction": track.worst_loss,
                 "worst_telemetry_age_s": track.worst_age_s,
@@ -265,6 +281,9 @@ class LinkQualityMonitor:
                 "warnings": track.warnings,
                 "landed_by_policy": track.landed,
             }
+        outage_policy = self.policy.outages
         return {"policy": {"warn_fraction": self.policy.warn_fraction, "land_fraction": self.policy.land_fraction,
-                           "window_s": self.policy.window_s},
+                           "window_s": self.policy.window_s, "outage_s": outage_policy.outage_s,
+                           "outages_to_land": outage_policy.outages_to_land,
+                           "age_warn_s": outage_policy.age_warn_s, "age_land_s": outage_policy.age_land_s},
                 "vehicles": vehicles}
