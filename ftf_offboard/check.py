@@ -37,6 +37,7 @@ from ftf_offboard.laws import (
 from ftf_offboard.metrics import convergence_time, formation_error_norms
 from ftf_offboard.model import PAPER_DISTURBANCE_RATE_BOUND_NMPS, QuadrotorParams
 from ftf_offboard.slots import assign_slots, slot_points
+from ftf_offboard.supervisor.link_outages import OUTAGE_WINDOW_S
 from ftf_offboard.trajectories import RampedTrajectory, Trajectory
 
 HOMES_KNOWN = "at rest at each vehicle's takeoff point"
@@ -253,7 +254,9 @@ def _control_lines(config: FlightConfig) -> Iterator[str]:
     f = config.failsafe
     yield (f"failsafe: telemetry stale after {f.telemetry_timeout_s:g} s; cut-off followers: {f.on_disconnect}; "
            f"link loss over {f.link_loss_window_s:g} s reported from {f.link_loss_warn_fraction:.0%}, "
-           f"landed from {f.link_loss_land_fraction:.0%}")
+           f"landed from {f.link_loss_land_fraction:.0%}; outages of {f.link_outage_s:g} s landed at "
+           f"{f.link_outages_to_land} within {OUTAGE_WINDOW_S:g} s; mean telemetry age reported from {f.link_age_warn_s:g} s, "
+           f"landed from {f.link_age_land_s:g} s")
 
 
 def _settling_lines(config: FlightConfig, threshold_m: float, horizon_s: float) -> Iterator[str]:
