@@ -255,7 +255,8 @@ def _control_lines(config: FlightConfig) -> Iterator[str]:
     yield (f"failsafe: telemetry stale after {f.telemetry_timeout_s:g} s; cut-off followers: {f.on_disconnect}; "
            f"link loss over {f.link_loss_window_s:g} s reported from {f.link_loss_warn_fraction:.0%}, "
            f"landed from {f.link_loss_land_fraction:.0%}; outages of {f.link_outage_s:g} s landed at "
-           f"{f.link_outages_to_land} within {OUTAGE_WINDOW_S:g} s; mean telemetry age reported from {f.link_age_warn_s:g} s, "
+           f"{f.link_outages_to_land} within {OUTAGE_WINDOW_S:g} s; "
+           f"telemetry age on arrival reported from {f.link_age_warn_s:g} s, "
            f"landed from {f.link_age_land_s:g} s")
 
 

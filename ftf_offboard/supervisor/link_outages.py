@@ -5,21 +5,24 @@ The loss fraction (:mod:`ftf_offboard.supervisor.link_quality`) is an average, a
 lost frames is only counted when the next frame arrives: a link that drops nothing for a second
 and then everything for 0.3 s looks healthy by it, yet the formation flies each time on a
 sample 0.3 s old, carried forward at its velocity. Telemetry age (clock seconds since the
-vehicle's latest complete sample, the link age of the status display) shows both that and a
-link whose samples are always old:
+vehicle's latest complete sample, the link age of the status display), seen once a tick, tells
+the two parts of it apart: a sample arrived between two ticks when the age grew by less than
+the time between them; the age at that tick is the *floor* (how old samples are when they
+arrive, plus up to a tick), and the age above the floor is the *silence* since then.
 
-- **Outage**: the age reaching ``outage_s`` starts one (counted at its start, so the policy acts
-  while the link is still silent; it ends when the age falls back below). The first outage
-  after :data:`OUTAGE_WINDOW_S` without one is reported; ``outages_to_land`` outages within
+- **Outage**: the silence reaching ``outage_s`` starts one (counted at its start, so the policy
+  acts while the link is still silent; it ends with the next sample). The first outage after
+  :data:`OUTAGE_WINDOW_S` without one is reported; ``outages_to_land`` outages within
   :data:`OUTAGE_WINDOW_S` land the vehicle: each one is a stretch flown blind, and a link that
   keeps having them cannot hold the formation, though no single one reaches the telemetry
-  timeout.
-- **Old telemetry**: the mean age over the last ``window_s`` reaching ``age_warn_s`` is
+  timeout (which remains the staleness watchdog's).
+- **Old telemetry**: the mean floor over the last ``window_s`` reaching ``age_warn_s`` is
   reported, falling below half of it is reported as recovered, and reaching ``age_land_s``
-  lands the vehicle. Where the clock follows the vehicles (``--clock vehicle`` without
-  lockstep) a vehicle whose samples arrive late lags the others' time, so its age includes
-  that delay; on the wall clock a sample is as old as its arrival, so a steady one-way delay is
-  not visible (that would need time synchronisation), only slow or gappy streams are.
+  lands the vehicle. A silence does not raise the floor, so one outage, however long, never
+  trips this rule. Where the clock follows the vehicles (``--clock vehicle`` without lockstep)
+  a vehicle whose samples arrive late lags the others' time, so its floor is that delay; on
+  the wall clock a sample is as old as its arrival, so a steady one-way delay is not visible
+  (that would need time synchronisation), only streams slower than the ticks are.
 
 Both judge only vehicles the policy may act on (flying in or waiting for the formation).
 """
@@ -32,14 +35,17 @@ from dataclasses import dataclass
 
 OUTAGE_WINDOW_S = 10.0
 """Clock seconds over which outages are counted towards ``outages_to_land``."""
+_ARRIVAL_TOLERANCE_S = 1e-6
+"""The age must grow by less than the ticks' spacing minus this for a sample to have arrived, s
+(clock times are sums of floats)."""
 AGE_RECOVERY_FACTOR = 0.5
-"""Old telemetry is reported recovered once the mean age falls below this times ``age_warn_s``."""
+"""Old telemetry is reported recovered once the mean floor falls below this times ``age_warn_s``."""
 
 
 @dataclass(frozen=True)
 class OutagePolicy:
     """The config's ``[failsafe]`` ``link_outage_s``, ``link_outages_to_land``,
-    ``link_age_warn_s``, ``link_age_land_s`` and the window of the mean age
+    ``link_age_warn_s``, ``link_age_land_s`` (judged on the mean floor) and its window
     (``link_loss_window_s``), all in clock seconds."""
 
     outage_s: float = 0.25
@@ -50,7 +56,8 @@ class OutagePolicy:
 
 
 class OutageTracker:
-    """One vehicle's outages and windowed mean telemetry age, judged against ``policy``."""
+    """One vehicle's outages (silences) and windowed mean floor (age on arrival), judged
+    against ``policy``."""
 
     def __init__(self, name: str, policy: OutagePolicy) -> None:
         self.name = name
@@ -61,11 +68,15 @@ class OutageTracker:
         self.outages = 0
         """Outages over the whole flight."""
         self.longest_outage_s = 0.0
-        self._ages: deque[tuple[float, float]] = deque()
-        self._age_sum_s = 0.0
+        self._previous: tuple[float, float] | None = None
+        """(clock time, age) of the previous update."""
+        self.floor_s = 0.0
+        """The age at the latest tick a sample arrived before (module docstring)."""
+        self._floors: deque[tuple[float, float]] = deque()
+        self._floor_sum_s = 0.0
         self._first_s: float | None = None
         self.mean_age_s: float | None = None
-        """Mean telemetry age over the last ``window_s`` (None until a whole window was seen)."""
+        """Mean floor over the last ``window_s`` (None until a whole window was seen)."""
         self.worst_mean_age_s = 0.0
         self.age_degraded = False
 
@@ -73,26 +84,31 @@ class OutageTracker:
         """Advance to ``now_s`` with the vehicle's telemetry age ``age_s`` (inf before its first
         sample); ``flying``: whether the policy may act on it. Returns (event text, land?) pairs."""
         if not math.isfinite(age_s):
+            self._previous = None
             return []
-        findings = self._outage(now_s, age_s, flying)
-        findings += self._age(now_s, age_s, flying)
+        previous = self._previous
+        self._previous = (now_s, age_s)
+        if previous is None or age_s < previous[1] + (now_s - previous[0]) - _ARRIVAL_TOLERANCE_S:
+            self.floor_s = age_s
+        findings = self._outage(now_s, age_s - self.floor_s, flying)
+        findings += self._age(now_s, self.floor_s, flying)
         return findings
 
-    def _outage(self, now_s: float, age_s: float, flying: bool) -> list[tuple[str, bool]]:
+    def _outage(self, now_s: float, silence_s: float, flying: bool) -> list[tuple[str, bool]]:
         policy = self.policy
         starts = self.outage_starts_s
         while starts and starts[0] <= now_s - OUTAGE_WINDOW_S:
             starts.popleft()
         if self.in_outage:
-            self.longest_outage_s = max(self.longest_outage_s, age_s)
-            if age_s < policy.outage_s:
+            self.longest_outage_s = max(self.longest_outage_s, silence_s)
+            if silence_s < policy.outage_s:
                 self.in_outage = False
             return []
-        if age_s < policy.outage_s or not flying:
+        if silence_s < policy.outage_s or not flying:
             return []
         self.in_outage = True
         self.outages += 1
-        self.longest_outage_s = max(self.longest_outage_s, age_s)
+        self.longest_outage_s = max(self.longest_outage_s, silence_s)
         starts.append(now_s)
         if len(starts) >= policy.outages_to_land:
             return [(f"{self.name}: link outages: {len(starts)} within {OUTAGE_WINDOW_S:g} s, each at least "
@@ -103,18 +119,18 @@ class OutageTracker:
                      f"(land at {policy.outages_to_land} within {OUTAGE_WINDOW_S:g} s)", False)]
         return []
 
-    def _age(self, now_s: float, age_s: float, flying: bool) -> list[tuple[str, bool]]:
+    def _age(self, now_s: float, floor_s: float, flying: bool) -> list[tuple[str, bool]]:
         policy = self.policy
         if self._first_s is None:
             self._first_s = now_s
-        ages = self._ages
-        ages.append((now_s, age_s))
-        self._age_sum_s += age_s
-        while ages[0][0] <= now_s - policy.window_s:
-            self._age_sum_s -= ages.popleft()[1]
+        floors = self._floors
+        floors.append((now_s, floor_s))
+        self._floor_sum_s += floor_s
+        while floors[0][0] <= now_s - policy.window_s:
+            self._floor_sum_s -= floors.popleft()[1]
         if now_s - self._first_s < policy.window_s:
             return []
-        mean = self._age_sum_s / len(ages)
+        mean = self._floor_sum_s / len(floors)
         self.mean_age_s = mean
         self.worst_mean_age_s = max(self.worst_mean_age_s, mean)
         if not flying:
@@ -135,6 +151,7 @@ class OutageTracker:
         return findings
 
     def summary(self) -> dict[str, float | int | None]:
-        """For run.json: the outages counted, the longest, the mean age now and at worst."""
+        """For run.json: the outages counted, the longest (silence, s), the mean floor now and at
+        worst (``*_mean_age_s``)."""
         return {"outages": self.outages, "longest_outage_s": self.longest_outage_s,
                 "window_mean_age_s": self.mean_age_s, "worst_window_mean_age_s": self.worst_mean_age_s}

@@ -4,10 +4,12 @@ landed, independent loss and a clean link have no outages."""
 
 from __future__ import annotations
 
+import dataclasses
 import random
 from collections.abc import Callable
 
 import numpy as np
+import pytest
 
 from ftf_offboard.supervisor.link_outages import OUTAGE_WINDOW_S, OutagePolicy, OutageTracker
 from ftf_offboard.supervisor.link_quality import Finding, LinkPolicy, LinkQualityMonitor, VehicleSequences
@@ -104,24 +106,38 @@ def _ages(tracker: OutageTracker, ages: Callable[[float], float], start_s: float
 
 
 def _stream_age(delay_s: float) -> Callable[[float], float]:
-    """The age of a stream whose samples arrive ``delay_s`` late, seen at 50 Hz ticks: ``delay_s``
-    and one tick more on alternate ticks (mean ``delay_s`` + 10 ms)."""
+    """The age of a 25 Hz stream whose samples arrive ``delay_s`` late, seen at 50 Hz ticks:
+    ``delay_s`` (a sample arrived: the floor) and one tick more on alternate ticks."""
     return lambda t: delay_s + TICK_S * (round(t / TICK_S) % 2)
 
 
 def test_old_telemetry_is_reported_landed_and_reported_recovered() -> None:
     tracker = OutageTracker("uav2", AGE_POLICY)
     assert _ages(tracker, _stream_age(0.0), 0.0, 2.0) == []
-    warned = _ages(tracker, _stream_age(0.17), 2.0, 2.0)  # mean 0.18 s: above the 0.15 s warning
+    warned = _ages(tracker, _stream_age(0.17), 2.0, 2.0)  # floor 0.17 s: above the 0.15 s warning
     assert len(warned) == 1 and not warned[0][2]
     assert warned[0][1].startswith("uav2: link telemetry old: 0.15 s on average over the last 1 s (warn at 0.15 s)")
-    landed = _ages(tracker, _stream_age(0.26), 4.0, 3.0)  # mean 0.27 s: above the 0.25 s landing
+    landed = _ages(tracker, _stream_age(0.26), 4.0, 3.0)  # floor 0.26 s: above the 0.25 s landing
     assert landed and all(land for _, _, land in landed)
     assert "s old on average over the last 1 s (land at 0.25 s): it cannot hold the formation" in landed[0][1]
     recovered = [found for found in _ages(tracker, _stream_age(0.0), 7.0, 2.0) if not found[2]]
     assert len(recovered) == 1 and recovered[0][1].startswith("uav2: link telemetry recovered: 0.07 s old")
     summary = tracker.summary()
-    assert summary["outages"] == 0 and 0.269 <= summary["worst_window_mean_age_s"] <= 0.271
+    assert summary["outages"] == 0 and 0.259 <= summary["worst_window_mean_age_s"] <= 0.261
+
+
+def test_a_stream_slower_than_the_ticks_is_not_an_outage_and_its_floor_is_its_delay() -> None:
+    tracker = OutageTracker("uav1", OUTAGES)
+    assert _ages(tracker, _stream_age(0.1), 0.0, 3.0) == []
+    assert tracker.outages == 0 and abs(tracker.mean_age_s - 0.1) < 1e-9  # type: ignore[operator]
+
+
+def test_an_outage_is_silence_not_age_a_delayed_stream_with_short_gaps_has_none() -> None:
+    # Samples 0.2 s old when they arrive, one every 0.12 s: the age reaches 0.3 s, past the
+    # 0.25 s outage, but the link is never silent for more than 0.1 s.
+    tracker = OutageTracker("uav1", OUTAGES)
+    _ages(tracker, lambda t: 0.2 + TICK_S * (round(t / TICK_S) % 6), 0.0, 5.0)
+    assert tracker.outages == 0 and abs(tracker.floor_s - 0.2) < 1e-9
 
 
 def test_age_is_judged_only_over_a_whole_window_and_not_before_the_first_sample() -> None:
@@ -131,8 +147,11 @@ def test_age_is_judged_only_over_a_whole_window_and_not_before_the_first_sample(
     assert tracker.mean_age_s is None
 
 
-def test_one_outage_that_ends_in_the_staleness_watchdog_is_reported_once_and_not_landed() -> None:
-    tracker = OutageTracker("uav1", OUTAGES)
-    found = _ages(tracker, lambda t: max(0.0, t - 1.0), 0.0, 1.5)  # silent from 1 s: age grows
+@pytest.mark.parametrize("window_s", [1.0, 0.2])
+def test_one_outage_that_ends_in_the_staleness_watchdog_is_reported_once_and_not_landed(window_s: float) -> None:
+    # Silent from 1 s until the 0.5 s telemetry timeout: the age climbs to 0.5 s, so its mean
+    # over a 0.2 s window would pass the 0.25 s age landing; the floor stays where it was.
+    tracker = OutageTracker("uav1", dataclasses.replace(OUTAGES, window_s=window_s))
+    found = _ages(tracker, lambda t: max(0.0, t - 1.0), 0.0, 1.5 + TICK_S)
     assert [(text, land) for _, text, land in found] == [
         ("uav1: link outage: no telemetry for 0.25 s (land at 3 within 10 s)", False)]
