@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -122,6 +123,16 @@ class PositionGains:
     tilt_max_rad: float = math.radians(45.0)
     hover_thrust: float = 0.5
 
+    @cached_property
+    def position_gain_per_axis(self) -> np.ndarray:
+        """(MPC_XY_P, MPC_XY_P, MPC_Z_P), 1/s, for the ENU axes."""
+        return np.array([self.xy_p, self.xy_p, self.z_p])
+
+    @cached_property
+    def velocity_gain_per_axis(self) -> np.ndarray:
+        """(MPC_XY_VEL_P, MPC_XY_VEL_P, MPC_Z_VEL_P), 1/s, for the ENU axes."""
+        return np.array([self.xy_vel_p, self.xy_vel_p, self.z_vel_p])
+
 
 def position_control(
     state: QuadState,
@@ -129,6 +140,7 @@ def position_control(
     setpoints: Setpoints,
     gains: PositionGains,
     params: QuadrotorParams,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Desired attitude ``(k, 3)`` and normalized thrust ``(k,)`` for the vehicles ``rows``.
 
@@ -136,15 +148,28 @@ def position_control(
     free; none where both are free), horizontal speed clipped to ``xy_vel_max_mps``, vertical
     to [−descent, climb] limits; acceleration μ = K_v (v* − v) + a_ff; then
     :func:`~ftf_offboard.laws.limit_acceleration` (tilt, thrust-to-weight 1/hover_thrust) and the
-    map (23). A free yaw holds the current heading.
+    map (23). A free yaw holds the current heading. ``compiled``: the same loop by its numba twin
+    (:mod:`ftf_offboard.sim.position_kernel`; a few µs instead of about a hundred for a handful
+    of vehicles, which a hovering vehicle's 100 Hz outer loop spends most of its time in).
     """
     positions = state.positions[rows]
     velocities = state.velocities[rows]
     position_sp = setpoints.position[rows]
     velocity_ff = setpoints.velocity[rows]
     acceleration_ff = setpoints.acceleration[rows]
-    position_gain = np.array([gains.xy_p, gains.xy_p, gains.z_p])
-    velocity_gain = np.array([gains.xy_vel_p, gains.xy_vel_p, gains.z_vel_p])
+    position_gain = gains.position_gain_per_axis
+    velocity_gain = gains.velocity_gain_per_axis
+    limits = ActuatorLimits(max_tilt_rad=gains.tilt_max_rad, max_accel_mps2=params.g / gains.hover_thrust)
+    yaw_sp = setpoints.yaw[rows]
+    yaw = np.where(np.isnan(yaw_sp), state.euler[rows, 2], yaw_sp)
+    if compiled:
+        from ftf_offboard.sim.position_kernel import position_control_compiled
+
+        attitude, thrust_n = position_control_compiled(
+            positions, velocities, position_sp, velocity_ff, acceleration_ff, setpoints.climb_limit_mps[rows],
+            setpoints.descent_limit_mps[rows], yaw, position_gain, velocity_gain, gains.xy_vel_max_mps,
+            limits.min_vertical_accel_mps2, limits.max_accel_mps2, limits.max_tilt_rad, params.mass, params.g)
+        return attitude, thrust_n * gains.hover_thrust / (params.mass * params.g)
     position_free = np.isnan(position_sp)
     velocity_free = np.isnan(velocity_ff)
     velocity_target = np.where(position_free, 0.0, position_gain * (position_sp - positions))
@@ -158,10 +183,7 @@ def position_control(
     controlled = ~(position_free & velocity_free)
     mu = np.where(controlled, velocity_gain * (velocity_target - velocities), 0.0)
     mu += np.where(np.isnan(acceleration_ff), 0.0, acceleration_ff)
-    limits = ActuatorLimits(max_tilt_rad=gains.tilt_max_rad, max_accel_mps2=params.g / gains.hover_thrust)
     mu = limit_acceleration(mu, limits, params.g)
-    yaw_sp = setpoints.yaw[rows]
-    yaw = np.where(np.isnan(yaw_sp), state.euler[rows, 2], yaw_sp)
     thrust_n, roll, pitch = thrust_attitude(mu, yaw, params.mass, params.g)
     thrust = thrust_n * gains.hover_thrust / (params.mass * params.g)
     return np.stack([roll, pitch, yaw], axis=-1), thrust

@@ -319,7 +319,7 @@ class Fleet:
                 selected = rows[position_rows[rows]]
                 if len(selected):
                     desired[selected], thrust[selected] = position_control(
-                        state, selected, sp, gains, self.model  # type: ignore[arg-type]
+                        state, selected, sp, gains, self.model, compiled=self.compiled  # type: ignore[arg-type]
                     )
         if self.inner_loop == INNER_LOOP_PX4:
             self.px4_loop.set_desired(desired, body_rates)
