@@ -12,29 +12,19 @@ here, where numpy's per-call cost, not the arithmetic, dominates for a handful o
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from ftf_offboard.laws import compiled as compiled_laws
+from ftf_offboard.sim.px4_kernel import AVAILABLE, compile_kernel
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency; the numpy path is the fallback
-    numba = None
-
-AVAILABLE = numba is not None
-"""True when numba is importable and the compiled loop can be used."""
+__all__ = ["AVAILABLE", "acceleration_demand_into", "position_control_compiled"]
 
 _HORIZONTAL_SPEED_FLOOR_MPS = 1e-9
 """Divisor floor of the horizontal speed clip, m/s (as in the numpy reference)."""
 
 
-def _jit(function: Any) -> Any:
-    return numba.njit(cache=True, fastmath=False, nogil=True)(function) if AVAILABLE else function
-
-
-@_jit
+@compile_kernel
 def acceleration_demand_into(mu: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                              position_sp: np.ndarray, velocity_ff: np.ndarray, acceleration_ff: np.ndarray,
                              climb_limit_mps: np.ndarray, descent_limit_mps: np.ndarray,

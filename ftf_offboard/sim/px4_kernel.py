@@ -34,11 +34,13 @@ _CONTROL_EPSILON_S = 1e-9
 """An IMU sample falls due when the time to the next one is below this (as in ``Px4InnerLoop.step``)."""
 
 
-def _jit(function: Any) -> Any:
+def compile_kernel(function: Any) -> Any:
+    """``function`` compiled by numba (cached on disk, no fast-math: the numpy reference's
+    rounding), or ``function`` itself when numba is not installed."""
     return numba.njit(cache=True, fastmath=False, nogil=True)(function) if AVAILABLE else function
 
 
-@_jit
+@compile_kernel
 def _quaternion_multiply(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
@@ -48,7 +50,7 @@ def _quaternion_multiply(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     out[3] = aw * bz + ax * by - ay * bx + az * bw
 
 
-@_jit
+@compile_kernel
 def _quaternion_from_euler(roll: float, pitch: float, yaw: float, out: np.ndarray) -> None:
     cr, cp, cy = math.cos(0.5 * roll), math.cos(0.5 * pitch), math.cos(0.5 * yaw)
     sr, sp, sy = math.sin(0.5 * roll), math.sin(0.5 * pitch), math.sin(0.5 * yaw)
@@ -58,17 +60,17 @@ def _quaternion_from_euler(roll: float, pitch: float, yaw: float, out: np.ndarra
     out[3] = cr * cp * sy - sr * sp * cy
 
 
-@_jit
+@compile_kernel
 def _clip(value: float, low: float, high: float) -> float:
     return min(max(value, low), high)
 
 
-@_jit
+@compile_kernel
 def _low_pass_factor(cutoff_hz: float, dt_s: float) -> float:
     return dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff_hz))
 
 
-@_jit
+@compile_kernel
 def _attitude_rate_setpoint(euler: np.ndarray, desired: np.ndarray, gain_p: np.ndarray, yaw_weight: float,
                             rate_max: np.ndarray, out: np.ndarray) -> None:
     """``px4_inner.attitude_rate_setpoint`` for one vehicle."""
@@ -116,7 +118,7 @@ def _attitude_rate_setpoint(euler: np.ndarray, desired: np.ndarray, gain_p: np.n
     out[2] = _clip(2.0 * sign * error[3] * yaw_gain, -rate_max[2], rate_max[2])
 
 
-@_jit
+@compile_kernel
 def _allocate(torque: np.ndarray, thrust: float, allocation: np.ndarray, out: np.ndarray) -> None:
     """``px4_inner.allocate`` for one vehicle."""
     roll_pitch = np.empty(4)
@@ -144,7 +146,7 @@ def _allocate(torque: np.ndarray, thrust: float, allocation: np.ndarray, out: np
         out[j] = _clip(out[j] + yaw_scale * torque[2] * allocation[2, j], 0.0, 1.0)
 
 
-@_jit
+@compile_kernel
 def _advance_px4(
     steps: int, now_us: int, step_us: int, control_period_s: float, until_control_s: float, g: float,
     positions: np.ndarray, velocities: np.ndarray, euler: np.ndarray, rates: np.ndarray, in_contact: np.ndarray,
