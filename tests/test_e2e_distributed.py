@@ -4,6 +4,8 @@ vehicle only and knowing the others only from what the broker delivers."""
 
 from __future__ import annotations
 
+import asyncio
+import json
 import math
 import os
 import signal
@@ -12,7 +14,11 @@ from typing import Any
 
 import pytest
 
-from e2e_flights import csv_rows, finish, run_summary, start_simulator, wait_for_rows, write_config
+import aiomqtt
+import numpy as np
+
+from e2e_flights import INITIAL_POSITIONS, csv_rows, finish, run_summary, start_simulator, wait_for_rows, write_config
+from ftf_offboard.bus import Topics
 from ftf_offboard.ports import free_udp_port_block
 
 pytestmark = pytest.mark.timeout(150)
@@ -29,12 +35,13 @@ def final_formation_error(rows: list[dict[str, str]]) -> float:
     return errors[-1]
 
 
-def start_agents(children: Any, broker: tuple[str, int], tmp_path: Path, duration_s: float) -> dict[str, Any]:
+def start_agents(children: Any, broker: tuple[str, int], tmp_path: Path, duration_s: float,
+                 sim_params: tuple[str, ...] = (), fleet: str = "e2e-agents") -> dict[str, Any]:
     """The simulator and one ``ftf-offboard agent`` per vehicle on the broker; logs in tmp_path/NAME."""
     host, port = broker
     base = free_udp_port_block(6)
-    start_simulator(children, base, base + 3)
-    config = write_config(tmp_path, base, duration_s=duration_s, leader_altitude_m=2.0, mqtt=(host, port, "e2e-agents"))
+    start_simulator(children, base, base + 3, params=sim_params)
+    config = write_config(tmp_path, base, duration_s=duration_s, leader_altitude_m=2.0, mqtt=(host, port, fleet))
     return {name: children.ftf_offboard("agent", str(config), "--vehicle", name, "--clock", "vehicle",
                                         "--out", str(tmp_path / name), "--quiet")
             for name in NAMES}
@@ -95,6 +102,81 @@ def test_sigterm_lands_one_agent_and_its_neighbour_flies_on(children: Any, mosqu
         assert code == 0, (name, stderr[-2000:])
         assert run_summary(tmp_path / name)["outcome"] == "end of the trajectory"
         assert final_formation_error(csv_rows(tmp_path / name)) < 5e-2, name
+
+
+def _operator(broker: tuple[str, int], topics: Topics, schedule: tuple[tuple[str, float], ...]) -> None:
+    """An operator who watches uav1's state and publishes each command of ``schedule`` once
+    uav1 has flown that many seconds of formation (its state's ``t``), until every vehicle of
+    the formation is disarmed after flying."""
+    host, port = broker
+
+    async def watch() -> None:
+        async with aiomqtt.Client(host, port) as client:
+            await client.subscribe(topics.all_states)
+            sent: list[str] = []
+            started: float | None = None
+            flew: set[str] = set()
+            async with asyncio.timeout(240.0):
+                async for message in client.messages:
+                    state = json.loads(message.payload)  # type: ignore[arg-type]
+                    if state["armed"]:
+                        flew.add(state["name"])
+                    elif state["name"] in flew and len(sent) == len(schedule):
+                        flew.discard(state["name"])
+                        if not flew:
+                            return
+                    if state["name"] != "uav1" or not state["in_formation"]:
+                        continue
+                    started = state["t"] if started is None else started
+                    for command, at_s in schedule:
+                        if command not in sent and state["t"] - started >= at_s:
+                            await client.publish(topics.commands, json.dumps({"command": command}).encode(), qos=1)
+                            sent.append(command)
+
+    asyncio.run(watch())
+
+
+def test_agents_hold_resume_and_return_to_launch_on_operator_commands(
+        children: Any, mosquitto_broker: tuple[str, int], tmp_path: Path) -> None:
+    """The operator's ``hold`` stops every agent's leader on the same τ (the formation hovers
+    together), ``resume`` moves them on together, ``rtl`` sends each vehicle to its own home,
+    where it lands; every agent exits 0 as after the end of the mission."""
+    agents = start_agents(children, mosquitto_broker, tmp_path, duration_s=120.0, sim_params=("RTL_RETURN_ALT=2.5",),
+                          fleet="e2e-agents-ops")
+    _operator(mosquitto_broker, Topics("e2e-agents-ops"), (("hold", 6.0), ("resume", 14.0), ("rtl", 20.0)))
+    results = {name: finish(agent) for name, agent in agents.items()}
+
+    homes = np.array([[float(v) for v in p.split(",")] for p in INITIAL_POSITIONS.split(";")])
+    changes: dict[str, list[str]] = {}
+    leaders: dict[str, dict[float, tuple[float, ...]]] = {}
+    for name, home in zip(NAMES, homes):
+        code, stderr = results[name]
+        assert code == 0, (name, stderr[-2000:])
+        summary = run_summary(tmp_path / name)
+        assert summary["vehicles"][name]["reason"] == "disarmed", (name, summary["vehicles"][name])
+        assert summary["agent"]["operator_commands"][-1] == "rtl", (name, summary["agent"])
+        shared_offset_s = summary["agent"]["formation_start_shared_s"] - summary["formation_start_s"]
+        hold_s, resume_s = (float(e.split(" s:")[0]) for e in summary["events"] if "holding" in e or "resuming" in e)
+        changes[name] = [round(hold_s + shared_offset_s, 3), round(resume_s + shared_offset_s, 3)]
+        rows = csv_rows(tmp_path / name)
+        flown = [r for r in rows if r["phase"] == "formation" and r["role"] == "commanded"]
+        leaders[name] = {round(float(r["time_s"]) + shared_offset_s, 3): tuple(float(r[f"leader_{k}_m"]) for k in "xyz")
+                         for r in flown}
+        times = np.array([float(r["time_s"]) for r in flown])
+        leader = np.array([[float(r[f"leader_{k}_m"]) for k in "xy"] for r in flown])
+        held = (times > hold_s + 2.1) & (times < resume_s)
+        assert held.sum() > 50, name
+        assert np.ptp(leader[held], axis=0).max() < 1e-6, name  # every agent's leader at rest while holding
+        last_before_rtl = flown[-1]
+        error = math.dist((0.0, 0.0, 0.0), [float(last_before_rtl[f"e{k}_m"]) for k in "xyz"])
+        assert error < 5e-2, (name, error)  # resumed together: the formation still holds
+        last = rows[-1]
+        assert np.hypot(float(last["x_m"]) - home[0], float(last["y_m"]) - home[1]) < 0.5, (name, last)
+    assert len({tuple(c) for c in changes.values()}) == 1, f"the agents held and resumed at different shared times: {changes}"
+    common = set.intersection(*(set(times) for times in leaders.values()))
+    assert len(common) > 500
+    for t in common:  # one leader for all: every agent's p_d the same at every tick they share
+        assert max(math.dist(leaders["uav1"][t], leaders[name][t]) for name in NAMES) < 1e-6, t
 
 
 PX4_NAMES = ("px4_0", "px4_1", "px4_2")

@@ -153,3 +153,63 @@ class NeighbourStates:
         reported a state stamped at ``time_s`` or later."""
         names = self.fresh() if fresh_only else self.spec.neighbour_weights
         return all(name in self._latest and self._latest[name][0].time_s >= time_s - 1e-9 for name in names)
+
+
+CLOCK_CHANGE_LEAD_S = 0.5
+"""An agent that hears an operator's ``hold`` or ``resume`` proposes that it take effect this
+long later (shared time), s: the earliest proposal reaches every other agent before its own
+would (broker latency ≪ this), so all adopt the earliest."""
+
+
+@dataclass
+class _ClockChange:
+    command: str
+    time_s: float
+    applied: bool = False
+
+
+class ClockChangeAgreement:
+    """When an operator's ``hold`` and ``resume`` take effect, the same for every agent.
+
+    Each agent hears the operator's command at its own moment; were each to change its leader
+    clock then, their τ would differ for the rest of the flight by the spread of those moments
+    (a tick on a lockstep simulator: 2 cm at 1 m/s), which law (10) sees as formation error.
+    So an agent that hears the command proposes ``now + lead_s`` to the others, and every agent
+    takes the earliest proposal it heard for that command. Proposals and commands of the same
+    kind within ``2·lead_s`` of one are the same operator command (its copies and the others'
+    proposals); a hold and a resume are told apart by kind.
+    """
+
+    def __init__(self, lead_s: float = CLOCK_CHANGE_LEAD_S) -> None:
+        self.lead_s = lead_s
+        self._changes: list[_ClockChange] = []
+
+    def _same(self, command: str, time_s: float) -> _ClockChange | None:
+        return next((change for change in self._changes
+                     if change.command == command and abs(change.time_s - time_s) <= 2.0 * self.lead_s), None)
+
+    def propose(self, command: str, time_s: float) -> bool:
+        """Take a proposal that ``command`` start at ``time_s`` (shared time); True when it is
+        a new operator command (to be announced), False when it is one already known."""
+        known = self._same(command, time_s)
+        if known is None:
+            self._changes.append(_ClockChange(command, time_s))
+            return True
+        if not known.applied and time_s < known.time_s:
+            known.time_s = time_s
+        return False
+
+    def operator_command(self, command: str, now_s: float) -> float | None:
+        """The operator's ``command`` heard at ``now_s`` (shared time): the time to propose to
+        the others, or None when this command is already known (from another agent)."""
+        time_s = now_s + self.lead_s
+        return time_s if self.propose(command, time_s) else None
+
+    def due(self, now_s: float) -> list[tuple[str, float]]:
+        """The changes whose time has come by ``now_s`` and that were not returned before,
+        earliest first: (command, time_s)."""
+        ready = sorted((change for change in self._changes if not change.applied and change.time_s <= now_s),
+                       key=lambda change: change.time_s)
+        for change in ready:
+            change.applied = True
+        return [(change.command, change.time_s) for change in ready]

@@ -11,11 +11,16 @@ from typing import Any
 from ftf_offboard.bus.agent import AgentSpec, NeighbourStates
 from ftf_offboard.bus.bridge_address import BrokerAddress
 from ftf_offboard.bus.payloads import (
+    ClockChangePayload,
+    CommandPayload,
     PayloadError,
     ReadyPayload,
     VehicleStatePayload,
+    decode_clock_change,
+    decode_command,
     decode_ready,
     decode_state,
+    encode_clock_change,
     encode_ready,
     encode_state,
 )
@@ -24,6 +29,9 @@ from ftf_offboard.bus.topics import Topics
 
 log = logging.getLogger(__name__)
 
+MAX_QUEUED = 100
+"""Operator commands (and hold/resume proposals) waiting for the agent beyond this are dropped."""
+
 
 class AgentLink(MqttSession):
     """Subscribes to the state topics of ``spec``'s neighbours only and keeps
@@ -31,7 +39,9 @@ class AgentLink(MqttSession):
     :attr:`received_states` counts the state messages received, by the vehicle of their topic.
 
     Also subscribes to every agent's ready topic and keeps the announced times in
-    :attr:`ready_times` (the formation start protocol of docs/mqtt.md).
+    :attr:`ready_times` (the formation start protocol of docs/mqtt.md), and to the operator's
+    command topic and every agent's hold/resume proposals, queued in :attr:`commands` and
+    :attr:`clock_changes` for the agent's law to take (at most :data:`MAX_QUEUED` each).
 
     Use as ``async with AgentLink(broker, topics, spec) as link:``.
     """
@@ -46,19 +56,29 @@ class AgentLink(MqttSession):
         self.received_states: Counter[str] = Counter()
         self.ready_times: dict[str, float] = {}
         self.ready_max_age_s = ready_max_age_s
+        self.commands: list[CommandPayload] = []
+        self.clock_changes: list[ClockChangePayload] = []
         self._heard = asyncio.Event()
 
     def subscriptions(self) -> list[tuple[str, int]]:
         """The neighbours' state topics, QoS 0 (a state is superseded by the next one), and
-        every agent's ready topic, QoS 1."""
+        every agent's ready topic, the operator's commands and every agent's hold/resume
+        proposals, QoS 1."""
         states = [(self.topics.state(name), 0) for name in self.spec.neighbour_weights]
-        return [*states, (self.topics.all_ready, 1)]
+        return [*states, (self.topics.all_ready, 1), (self.topics.commands, 1), (self.topics.all_clock_changes, 1)]
 
     def handle(self, topic: str, payload: Any) -> None:
-        """Record a neighbour's state or an agent's ready time; count and log anything unusable."""
+        """Record a neighbour's state, an agent's ready time, an operator's command or an
+        agent's hold/resume proposal; count and log anything unusable."""
         agent = self.topics.agent_of_ready_topic(topic)
         if agent is not None:
             self._handle_ready(topic, agent, payload)
+            return
+        if topic == self.topics.commands:
+            self._queue(self.commands, topic, lambda: decode_command(topic, payload, tuple(self.spec.offsets)))
+            return
+        if self.topics.agent_of_clock_topic(topic) is not None:
+            self._queue(self.clock_changes, topic, lambda: decode_clock_change(topic, payload))
             return
         self.received_states[self.topics.vehicle_of_state_topic(topic) or topic] += 1
         try:
@@ -76,6 +96,29 @@ class AgentLink(MqttSession):
         elif self.neighbours.last_refusal:
             self.rejected += 1
             log.warning("mqtt %s: state refused: %s", topic, self.neighbours.last_refusal)
+
+    def _queue(self, queue: list[Any], topic: str, decode: Any) -> None:
+        try:
+            message = decode()
+        except PayloadError as error:
+            self.rejected += 1
+            log.warning("%s", error)
+            return
+        if len(queue) >= MAX_QUEUED:
+            self.rejected += 1
+            log.warning("mqtt %s: more than %d messages queued; dropped", topic, MAX_QUEUED)
+            return
+        queue.append(message)
+
+    def take_commands(self) -> list[CommandPayload]:
+        """The operator's commands received since the last call, oldest first."""
+        taken, self.commands = self.commands, []
+        return taken
+
+    def take_clock_changes(self) -> list[ClockChangePayload]:
+        """The agents' hold/resume proposals received since the last call, oldest first."""
+        taken, self.clock_changes = self.clock_changes, []
+        return taken
 
     def _handle_ready(self, topic: str, agent: str, payload: Any) -> None:
         try:
@@ -113,6 +156,11 @@ class AgentLink(MqttSession):
         """Announce that this agent's takeoff settled at ``time_s`` (shared time)."""
         ready = ReadyPayload(self.spec.name, time_s)
         await self.client.publish(self.topics.ready(self.spec.name), encode_ready(ready), qos=1)
+
+    async def publish_clock_change(self, command: str, time_s: float) -> None:
+        """Propose to every agent that the operator's ``command`` take effect at ``time_s`` (shared time)."""
+        change = ClockChangePayload(self.spec.name, command, time_s)
+        await self.client.publish(self.topics.clock_change(self.spec.name), encode_clock_change(change), qos=1)
 
     async def wait_for_neighbours_at(self, time_s: float, timeout_s: float, *, fresh_only: bool = False) -> bool:
         """Wait until every neighbour has reported a state stamped ``time_s`` or later.

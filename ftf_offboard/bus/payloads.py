@@ -87,6 +87,21 @@ class ReadyPayload:
 
 
 @dataclass(frozen=True)
+class ClockChangePayload:
+    """A distributed agent's proposal of when an operator's ``hold`` or ``resume`` takes effect.
+
+    Attributes:
+        name: the proposing agent's vehicle name.
+        command: ``hold`` or ``resume`` (:data:`FORMATION_COMMANDS`).
+        time_s: when the leader's clock starts to change, on the time the agents share.
+    """
+
+    name: str
+    command: str
+    time_s: float
+
+
+@dataclass(frozen=True)
 class CommandPayload:
     """A command for the supervisor: one of :data:`COMMANDS`, optionally for one vehicle."""
 
@@ -243,3 +258,23 @@ def decode_ready(topic: str, payload: bytes | bytearray | str) -> ReadyPayload:
     if unknown:
         raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
     return ReadyPayload(name=_field(topic, data, "name", str), time_s=_field(topic, data, "t", float))
+
+
+def encode_clock_change(change: ClockChangePayload) -> bytes:
+    """JSON bytes of an agent's hold/resume proposal."""
+    return json.dumps({"name": change.name, "command": change.command, "t": round(float(change.time_s), 6)},
+                      separators=(",", ":")).encode()
+
+
+def decode_clock_change(topic: str, payload: bytes | bytearray | str) -> ClockChangePayload:
+    """Parse and validate an agent's hold/resume proposal received on ``topic``."""
+    data = _load(topic, payload)
+    unknown = set(data) - {"name", "command", "t"}
+    if unknown:
+        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
+    command = _field(topic, data, "command", str)
+    if command not in FORMATION_COMMANDS:
+        raise PayloadError(f"mqtt {topic}: field 'command' must be one of {', '.join(FORMATION_COMMANDS)}, "
+                           f"got {command!r}")
+    return ClockChangePayload(name=_field(topic, data, "name", str), command=command,
+                              time_s=_field(topic, data, "t", float))

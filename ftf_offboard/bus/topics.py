@@ -57,9 +57,25 @@ class Topics:
         """Wildcard subscription for every agent's ready announcement."""
         return f"{self.root}/agents/+/ready"
 
+    def clock_change(self, agent: str) -> str:
+        """Where a distributed agent proposes when an operator's hold or resume takes effect."""
+        return f"{self.root}/agents/{_check_level('agent name', agent)}/clock"
+
+    @property
+    def all_clock_changes(self) -> str:
+        """Wildcard subscription for every agent's hold/resume proposal."""
+        return f"{self.root}/agents/+/clock"
+
     def agent_of_ready_topic(self, topic: str) -> str | None:
         """The agent name in a ready topic of this fleet, or None for any other topic."""
-        head, tail = f"{self.root}/agents/", "/ready"
+        return self._agent_of(topic, "/ready")
+
+    def agent_of_clock_topic(self, topic: str) -> str | None:
+        """The agent name in a hold/resume proposal topic of this fleet, or None for any other topic."""
+        return self._agent_of(topic, "/clock")
+
+    def _agent_of(self, topic: str, tail: str) -> str | None:
+        head = f"{self.root}/agents/"
         if topic.startswith(head) and topic.endswith(tail):
             name = topic[len(head) : -len(tail)]
             return name if name and "/" not in name else None

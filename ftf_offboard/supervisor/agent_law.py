@@ -7,6 +7,11 @@ latency), then computes its own μ_i with :func:`~ftf_offboard.bus.agent.agent_a
 and flies it through the limits and (23) like the supervisor. The takeoff is the supervisor's
 tracking law on this vehicle alone.
 
+The agents obey the operator's commands on ``{root}/commands`` as the supervisor does: ``land``,
+``leave`` and ``rtl`` for their own vehicle (or every vehicle), and ``hold`` and ``resume`` at a
+time the agents agree on (:class:`~ftf_offboard.bus.agent.ClockChangeAgreement`), so that
+every agent's leader stops and starts again on the same τ.
+
 The leader's time τ is common to all agents: each announces when its takeoff settled on
 ``{root}/agents/{name}/ready``, and every agent starts the formation at the latest announced
 time once every vehicle of the config has announced (docs/mqtt.md). Times on the bus are on the
@@ -20,9 +25,15 @@ from typing import TYPE_CHECKING, Any
 import aiomqtt
 import numpy as np
 
-from ftf_offboard.bus.agent import AgentSpec, agent_acceleration
+from ftf_offboard.bus.agent import AgentSpec, ClockChangeAgreement, agent_acceleration
 from ftf_offboard.bus.agent_link import AgentLink
-from ftf_offboard.bus.payloads import MAX_STATE_ACCELERATION_MPS2, VehicleStatePayload
+from ftf_offboard.bus.payloads import (
+    FORMATION_COMMANDS,
+    MAX_STATE_ACCELERATION_MPS2,
+    CommandPayload,
+    VehicleStatePayload,
+)
+from ftf_offboard.supervisor.bus_link import apply_command
 from ftf_offboard.supervisor.compensation import Compensation
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, setpoints_from_acceleration
 from ftf_offboard.supervisor.clock import WallClock
@@ -67,6 +78,9 @@ class AgentLaw:
         self.published_states = 0
         self.publish_errors = 0
         self.neighbour_wait_timeouts = 0
+        self.clock_changes = ClockChangeAgreement()
+        self.operator_commands: list[str] = []
+        """The operator's commands this agent obeyed, as ``command`` or ``command vehicle``."""
 
     def formation_gate(self, settled_s: float) -> float | None:
         """The latest ready time of every agent, on this agent's clock, once all have announced.
@@ -100,6 +114,7 @@ class AgentLaw:
             self.link.neighbours.shared_now = lambda: clock.now() + offset
         commanded = sequencer.tracks[0].role is Role.COMMANDED
         try:
+            await self._obey_operator(shared_s, sequencer)
             await self._publish_state(now_s, shared_s, state, motion, sequencer.phase is Phase.FORMATION and commanded)
             await self._announce_ready(now_s, sequencer)
         except aiomqtt.MqttError:
@@ -107,6 +122,26 @@ class AgentLaw:
         if sequencer.phase is Phase.FORMATION and commanded and not isinstance(state.clock, WallClock):
             if not await self.link.wait_for_neighbours_at(shared_s, NEIGHBOUR_WAIT_S, fresh_only=True):
                 self.neighbour_wait_timeouts += 1
+
+    async def _obey_operator(self, shared_s: float, sequencer: Sequencer) -> None:
+        """The operator's commands heard since the last tick, for this vehicle's one-vehicle
+        sequencer: ``land``/``leave``/``rtl`` naming another vehicle are that agent's business;
+        ``hold``/``resume`` are proposed to the others ``lead_s`` ahead, and every agreed
+        change whose time has come is handed to the sequencer at that exact time."""
+        for change in self.link.take_clock_changes():
+            self.clock_changes.propose(change.command, change.time_s)
+        for command in self.link.take_commands():
+            if command.command in FORMATION_COMMANDS:
+                proposed_s = self.clock_changes.operator_command(command.command, shared_s)
+                if proposed_s is not None:
+                    self.operator_commands.append(command.command)
+                    await self.link.publish_clock_change(command.command, proposed_s)
+            elif command.vehicle in (None, self.spec.name):
+                self.operator_commands.append(f"{command.command} {command.vehicle or ''}".strip())
+                apply_command(CommandPayload(command.command, command.vehicle), sequencer, [self.spec.name])
+        assert self._shared_offset_s is not None
+        for command, at_shared_s in self.clock_changes.due(shared_s):
+            sequencer.request_hold(command == "hold", at_shared_s - self._shared_offset_s)
 
     async def _publish_state(self, now_s: float, shared_s: float, state: FleetState, motion: OwnMotion,
                              in_formation: bool) -> None:
@@ -186,4 +221,5 @@ class AgentLaw:
             "neighbour_wait_timeouts": self.neighbour_wait_timeouts,
             "ready_times_s": dict(self.link.ready_times),
             "formation_start_shared_s": self._start_shared_s,
+            "operator_commands": self.operator_commands,
         }}

@@ -215,7 +215,7 @@ class Sequencer:
         self._too_close: set[tuple[int, int]] = set()
         self._leader_clock: LeaderClock | None = None
         self._return_requests: list[int | None] = []
-        self._hold_requests: list[bool] = []
+        self._hold_requests: list[tuple[bool, float | None]] = []
         self._settle_start_s: float | None = None
         self._leave_requests: list[tuple[int, str]] = []
         self._formation_gate = formation_gate
@@ -234,10 +234,13 @@ class Sequencer:
         others regroup on the leader as after a link loss. Acted on at the next tick."""
         self._leave_requests.append((vehicle, reason))
 
-    def request_hold(self, hold: bool) -> None:
+    def request_hold(self, hold: bool, at_s: float | None = None) -> None:
         """An operator's hold (the leader slows to rest on its path and the formation hovers
-        there; the mission's clock stops) or resume; acted on at the next formation tick."""
-        self._hold_requests.append(hold)
+        there; the mission's clock stops) or resume; acted on at the next tick, in the
+        formation phase only (ignored, with an event, in any other). ``at_s``: the clock time,
+        at most the next tick's, the leader's clock starts to change (agents agree on one, so
+        that every agent's τ stays the same); None: at the next tick."""
+        self._hold_requests.append((hold, at_s))
 
     def request_return(self, vehicle: int | None) -> None:
         """Send ``vehicle`` (None: every vehicle we command) to its own home, to land there
@@ -258,14 +261,14 @@ class Sequencer:
 
     def _serve_hold_requests(self, now_s: float) -> None:
         requests, self._hold_requests = self._hold_requests, []
-        if self._leader_clock is None:
-            if requests:
-                self._event(f"{now_s:.2f} s: {'hold' if requests[-1] else 'resume'} ignored: not in formation")
-            return
-        for hold in requests:
-            if hold != self._leader_clock.holding:
-                (self._leader_clock.hold if hold else self._leader_clock.resume)(now_s)
-                self._event(f"{now_s:.2f} s: {'holding: the leader slows to rest' if hold else 'resuming'} "
+        clock = self._leader_clock if self.phase is Phase.FORMATION else None
+        for hold, at_s in requests:
+            change_s = now_s if at_s is None else min(at_s, now_s)
+            if clock is None or change_s < clock.start_s:
+                self._event(f"{now_s:.2f} s: {'hold' if hold else 'resume'} ignored: not in formation")
+            elif hold != clock.holding:
+                (clock.hold if hold else clock.resume)(change_s)
+                self._event(f"{change_s:.2f} s: {'holding: the leader slows to rest' if hold else 'resuming'} "
                             f"(over {HOLD_RAMP_S:g} s)")
 
     def _serve_leave_requests(self, now_s: float) -> None:
@@ -316,6 +319,8 @@ class Sequencer:
         self._watch_safety(now_s)
         self._serve_leave_requests(now_s)
         self._serve_return_requests(now_s)
+        if self.phase is not Phase.FORMATION:
+            self._serve_hold_requests(now_s)  # each ignored, with an event
         if self.stop_reason and self.phase not in (Phase.LAND, Phase.DONE):
             self._begin_landing(now_s)
         handler = {
