@@ -16,7 +16,8 @@ formation start. The figures go into ``--out`` (default: the first RUN_DIR):
 - ``thrust.png``: the normalized thrust sent.
 
 Time is formation time: seconds since the formation phase started (``formation_start_s`` of
-run.json), negative during takeoff; the phases are shaded. Positions and velocities are in the
+run.json), negative during takeoff; the phases are shaded, the formation's end at rest before
+the landing (run.json ``settle``) as a phase ``settle`` of its own. Positions and velocities are in the
 formation frame, ENU (x East, y North, z Up); angles in degrees, yaw from East counter-clockwise
 (ENU); body rates about the FLU axes. A run that never reached the formation phase (a failed
 connect, a refused takeoff) is refused with one line: there is no formation to draw.
@@ -40,10 +41,15 @@ FIGURE_DPI = 110
 
 TIME_LABEL = "formation time (s, 0 = formation start)"
 
-#: phase -> shading colour; the phases before takeoff share one.
-PHASE_COLOURS = {"takeoff": "tab:blue", "formation": "tab:green", "land": "tab:red"}
+#: phase -> shading colour; the phases before takeoff share one. ``settle`` is the end of the
+#: formation phase where the formation holds at the leader's last point, at rest, before landing
+#: (run.json ``settle``).
+PHASE_COLOURS = {"takeoff": "tab:blue", "formation": "tab:green", "settle": "tab:purple", "land": "tab:red"}
 PRE_FLIGHT_COLOUR = "0.6"
 PHASE_ALPHA = 0.08
+MIN_LABELLED_FRACTION = 0.04
+"""A phase is named above the axes only where it spans this much of the time axis (no name
+crowds its neighbour's)."""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -149,7 +155,24 @@ def load_run(run_dir: Path) -> Run:
             continue
         stop = raw[i + 1][1] - start if i + 1 < len(raw) else end
         phases.append((name, t - start, stop))
-    return Run(run_dir, vehicles, start, phases, _reference(run_dir / "reference.csv"))
+    return Run(run_dir, vehicles, start, _with_settle(phases, summary.get("settle"), start),
+               _reference(run_dir / "reference.csv"))
+
+
+def _with_settle(phases: list[tuple[str, float, float]], settle: Any,
+                 start_s: float) -> list[tuple[str, float, float]]:
+    """``phases`` with the formation phase's end at rest (run.json ``settle``: ``start_s`` clock
+    time, until the landing) shown as a phase ``settle`` of its own."""
+    if not isinstance(settle, dict) or not isinstance(settle.get("start_s"), (int, float)):
+        return phases
+    settle_s = float(settle["start_s"]) - start_s
+    split: list[tuple[str, float, float]] = []
+    for name, t0, t1 in phases:
+        if name == "formation" and t0 <= settle_s < t1:
+            split += [(name, t0, settle_s), ("settle", settle_s, t1)]
+        else:
+            split.append((name, t0, t1))
+    return split
 
 
 def _merge(runs: list[Run]) -> dict[str, dict[str, np.ndarray]]:
@@ -184,7 +207,8 @@ def _leader(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
 
 
 def _shade(axes: Any, run: Run, label: bool = True) -> None:
-    """Shade the phases of ``run`` on every axis; name them on the first; mark start and end."""
+    """Shade the phases of ``run`` on every axis; name those in view on the first (call it once
+    the axes' limits are set); mark the formation's start and the landing."""
     import matplotlib.transforms as transforms
 
     for axis in np.atleast_1d(axes):
@@ -196,8 +220,10 @@ def _shade(axes: Any, run: Run, label: bool = True) -> None:
     if label:
         top = np.atleast_1d(axes)[0]
         blended = transforms.blended_transform_factory(top.transData, top.transAxes)
+        left, right = top.get_xlim()
         for name, t0, t1 in run.phases:
-            if name in PHASE_COLOURS:
+            t0, t1 = max(t0, left), min(t1, right)  # the part in view: an axis may show fewer phases
+            if name in PHASE_COLOURS and t1 - t0 >= MIN_LABELLED_FRACTION * (right - left):
                 top.text((t0 + t1) / 2, 1.01, name, transform=blended, ha="center", va="bottom",
                          fontsize="small", color=PHASE_COLOURS[name])
 
@@ -214,8 +240,6 @@ def plot_runs(run_dirs: list[Path], out_dir: Path | None = None) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
 
     if not run_dirs:
         raise UsageError("RUN_DIR: expected at least one run directory")
@@ -226,21 +250,23 @@ def plot_runs(run_dirs: list[Path], out_dir: Path | None = None) -> list[Path]:
     data = _merge(runs)
     if not data:
         raise UsageError(f"{run_dirs[0] / 'controller.csv'}: no rows to plot")
-    count = len(data)
-    first_run = runs[0]
-    with matplotlib.rc_context({"axes.prop_cycle": _colour_cycle(count)}):
+    with matplotlib.rc_context({"axes.prop_cycle": _colour_cycle(len(data))}):
         return _draw(runs, data, out)
 
 
 def _colour_cycle(count: int) -> Any:
-    """A colour per vehicle: matplotlib's 10, then tab20, then samples of turbo."""
+    """A line style per vehicle: matplotlib's 10 colours, solid; for up to 20 vehicles the same
+    10 again dash-dotted (tab20's light and dark pairs were not told apart at 12 vehicles; the
+    leader is black dashed and a command dotted, so neither is mistaken for a vehicle); beyond
+    that, samples of turbo."""
     import matplotlib
     from cycler import cycler
 
+    tab10 = cycler(color=[matplotlib.colormaps["tab10"](i) for i in range(10)])
     if count <= 10:
-        return matplotlib.rcParams["axes.prop_cycle"]
+        return tab10
     if count <= 20:
-        return cycler(color=[matplotlib.colormaps["tab20"](i) for i in range(20)])
+        return cycler(linestyle=["-", "-."]) * tab10
     return cycler(color=[matplotlib.colormaps["turbo"](x) for x in np.linspace(0.05, 0.95, count)])
 
 
@@ -337,15 +363,21 @@ def _draw(runs: list[Run], data: dict[str, dict[str, np.ndarray]], out: Path) ->
     save(fig, "fig4_attitudes.png")
 
     fig, axis = plt.subplots(figsize=(9.5, 4.5))
+    flown: list[np.ndarray] = []
     for name, c in data.items():
         norms = np.linalg.norm(np.column_stack([c["ex_m"], c["ey_m"], c["ez_m"]]), axis=1)
         in_formation = c["phase"] == "formation"
-        axis.semilogy(c["t_s"][in_formation], norms[in_formation], label=f"{name} ‖e_i‖ over MAVLink")
+        axis.semilogy(c["t_s"][in_formation], norms[in_formation], label=name)
+        flown.append(c["t_s"][in_formation])
     if first_run.reference is not None:
         axis.semilogy(first_run.reference[0], first_run.reference[1], "k--", label="pure simulation max_i ‖e_i‖")
+    times = np.concatenate(flown)
+    if times.size:  # the formation phase only: the shading of the others would squeeze it
+        axis.set_xlim(float(times.min()), float(times.max()))
+    _shade(axis, first_run)
     axis.set_xlabel(TIME_LABEL)
-    axis.set_ylabel("formation error ‖e_i‖ (m)")
-    axis.set_title("Formation error (11) during the formation phase")
+    axis.set_ylabel("‖e_i‖ over MAVLink (m)")
+    axis.set_title("Formation error (11) during the formation phase", pad=14)
     axis.grid(True, which="both", alpha=0.3)
     _legend_outside(axis, count, 1)
     save(fig, "formation_error.png")

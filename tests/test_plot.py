@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from ftf_offboard.errors import UsageError
-from ftf_offboard.plot import _angles, _leader, _merge, load_run, plot_runs
+from ftf_offboard.plot import _angles, _colour_cycle, _leader, _legend_outside, _merge, _shade, load_run, plot_runs
 from ftf_offboard.supervisor.logs import NUMERIC_COLUMNS, ControllerCsv
 
 FIGURES = ("fig2_trajectories.png", "fig3_positions.png", "fig4_attitudes.png", "fig5_velocities.png",
@@ -28,7 +28,8 @@ PHASES = [("connect", 0.0), ("stream", 0.1), ("arm", 0.5), ("takeoff", 1.0), ("f
 
 
 def _write_run(directory: Path, names: list[str], phases=PHASES, formation_start_s: float | None = 3.0,
-               leader_speed_mps: float = 1.0, yaw_rate_radps: float = 0.0) -> Path:
+               leader_speed_mps: float = 1.0, yaw_rate_radps: float = 0.0,
+               settle: dict[str, float] | None = None) -> Path:
     """A run directory: controller.csv with ``names`` flying, and run.json."""
     directory.mkdir(parents=True)
     writer = ControllerCsv(directory / "controller.csv")
@@ -54,7 +55,7 @@ def _write_run(directory: Path, names: list[str], phases=PHASES, formation_start
     writer.close()
     (directory / "run.json").write_text(json.dumps({
         "outcome": "landed" if formation_start_s is not None else "failed: no heartbeat",
-        "phases": [list(p) for p in phases], "formation_start_s": formation_start_s}))
+        "phases": [list(p) for p in phases], "formation_start_s": formation_start_s, "settle": settle}))
     return directory
 
 
@@ -161,3 +162,53 @@ def test_out_must_be_a_directory(tmp_path: Path) -> None:
     good = _write_run(tmp_path / "good", ["uav1"])
     line = _one_line(_plot(str(good), "--out", str(tmp_path / "nowhere")))
     assert "--out" in line
+
+
+def test_the_settle_at_rest_is_shaded_as_its_own_phase(tmp_path: Path) -> None:
+    """run.json's ``settle`` (the formation holding at rest before the landing, clock time)
+    splits the formation phase: formation, then settle, then land, in formation time."""
+    run = load_run(_write_run(tmp_path / "run", ["uav1"], settle={"start_s": 6.5, "land_s": 8.0, "max_speed_mps": 0.01}))
+    assert [name for name, _, _ in run.phases][-3:] == ["formation", "settle", "land"]
+    shaded = {name: (t0, t1) for name, t0, t1 in run.phases}
+    assert shaded["formation"] == pytest.approx((0.0, 3.5))
+    assert shaded["settle"] == pytest.approx((3.5, 5.0))
+    assert load_run(_write_run(tmp_path / "older", ["uav1"])).phases[-2][0] == "formation"  # no settle recorded
+
+
+def test_phases_are_named_above_the_axes_only_where_they_are_in_view(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = load_run(_write_run(tmp_path / "run", ["uav1"], settle={"start_s": 6.5, "land_s": 8.0}))
+    fig, axis = plt.subplots()
+    axis.set_xlim(0.0, 5.0)  # the formation phase only, as the formation-error figure shows it
+    _shade(axis, run)
+    named = sorted(text.get_text() for text in axis.texts)
+    plt.close(fig)
+    assert named == ["formation", "settle"]
+
+
+def test_twelve_vehicles_have_twelve_distinct_line_styles_the_first_ten_solid() -> None:
+    styles = [(tuple(entry["color"]), entry.get("linestyle", "-")) for entry in _colour_cycle(12)][:12]
+    assert len(set(styles)) == 12
+    assert len({color for color, _ in styles[:10]}) == 10 and {ls for _, ls in styles[:10]} == {"-"}
+    assert len(set(tuple(e["color"]) for e in _colour_cycle(30))) == 30
+
+
+def test_the_legend_is_outside_the_data(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axis = plt.subplots()
+    for i in range(12):
+        axis.plot([0, 1], [i, i], label=f"uav{i + 1}")
+    _legend_outside(axis, 12)
+    fig.canvas.draw()
+    legend_box = axis.get_legend().get_window_extent()
+    axes_box = axis.get_window_extent()
+    plt.close(fig)
+    assert legend_box.x0 >= axes_box.x1
