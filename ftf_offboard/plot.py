@@ -46,10 +46,13 @@ TIME_LABEL = "formation time (s, 0 = formation start)"
 #: (run.json ``settle``).
 PHASE_COLOURS = {"takeoff": "tab:blue", "formation": "tab:green", "settle": "tab:purple", "land": "tab:red"}
 PRE_FLIGHT_COLOUR = "0.6"
+PRE_FLIGHT = "pre-flight"
+"""The name above the axes of the phases before takeoff (connect, stream, offboard, arm), shaded alike."""
+PRE_FLIGHT_LABEL_COLOUR = "0.35"
 PHASE_ALPHA = 0.08
-MIN_LABELLED_FRACTION = 0.04
-"""A phase is named above the axes only where it spans this much of the time axis (no name
-crowds its neighbour's)."""
+LABEL_GAP_PX = 4.0
+"""Least gap between two phase names above the axes, pixels: a name that would come closer to
+one already placed (the wider phases are named first) is left out."""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -206,9 +209,22 @@ def _leader(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
     return leader
 
 
+def _named_spans(phases: list[tuple[str, float, float]]) -> list[tuple[str, float, float]]:
+    """The phases as named above the axes: those before takeoff merged into one ``pre-flight``."""
+    spans: list[tuple[str, float, float]] = []
+    for name, t0, t1 in phases:
+        label = name if name in PHASE_COLOURS else PRE_FLIGHT
+        if spans and label == PRE_FLIGHT and spans[-1][0] == PRE_FLIGHT:
+            spans[-1] = (PRE_FLIGHT, spans[-1][1], t1)
+        else:
+            spans.append((label, t0, t1))
+    return spans
+
+
 def _shade(axes: Any, run: Run, label: bool = True) -> None:
-    """Shade the phases of ``run`` on every axis; name those in view on the first (call it once
-    the axes' limits are set); mark the formation's start and the landing."""
+    """Shade the phases of ``run`` on every axis; name those in view on the first, widest first,
+    each where it does not crowd a name already placed (call it once the axes' limits are set);
+    mark the formation's start and the landing."""
     import matplotlib.transforms as transforms
 
     for axis in np.atleast_1d(axes):
@@ -217,15 +233,22 @@ def _shade(axes: Any, run: Run, label: bool = True) -> None:
         for name, t0, _ in run.phases:
             if name in ("formation", "land"):
                 axis.axvline(t0, color="k", lw=0.8, ls="-." if name == "formation" else ":")
-    if label:
-        top = np.atleast_1d(axes)[0]
-        blended = transforms.blended_transform_factory(top.transData, top.transAxes)
-        left, right = top.get_xlim()
-        for name, t0, t1 in run.phases:
-            t0, t1 = max(t0, left), min(t1, right)  # the part in view: an axis may show fewer phases
-            if name in PHASE_COLOURS and t1 - t0 >= MIN_LABELLED_FRACTION * (right - left):
-                top.text((t0 + t1) / 2, 1.01, name, transform=blended, ha="center", va="bottom",
-                         fontsize="small", color=PHASE_COLOURS[name])
+    if not label:
+        return
+    top = np.atleast_1d(axes)[0]
+    renderer = top.figure.canvas.get_renderer()
+    blended = transforms.blended_transform_factory(top.transData, top.transAxes)
+    left, right = top.get_xlim()
+    in_view = [(name, max(t0, left), min(t1, right)) for name, t0, t1 in _named_spans(run.phases)]
+    placed: list[Any] = []
+    for name, t0, t1 in sorted((s for s in in_view if s[2] > s[1]), key=lambda s: s[1] - s[2]):
+        text = top.text((t0 + t1) / 2, 1.01, name, transform=blended, ha="center", va="bottom", fontsize="small",
+                        color=PHASE_COLOURS.get(name, PRE_FLIGHT_LABEL_COLOUR))
+        box = text.get_window_extent(renderer).padded(LABEL_GAP_PX / 2)
+        if any(box.overlaps(other) for other in placed):
+            text.remove()
+        else:
+            placed.append(box)
 
 
 def _legend_outside(axis: Any, count: int, extra: int = 0) -> None:
@@ -355,7 +378,7 @@ def _draw(runs: list[Run], data: dict[str, dict[str, np.ndarray]], out: Path) ->
         axis.grid(True, alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     handles += [Line2D([], [], color="k"), Line2D([], [], color="k", ls=":")]
-    labels += ["measured", "commanded by (23)"]
+    labels += ["measured", "commanded (roll, pitch: (23); yaw: ψ_d)"]
     axes[0].legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
                    fontsize="small", ncol=1 if count + 2 <= 14 else 2).set_in_layout(False)
     axes[0].set_title("Attitudes, measured and commanded (cf. paper Fig. 4); yaw unwrapped", pad=14)

@@ -190,6 +190,30 @@ def test_phases_are_named_above_the_axes_only_where_they_are_in_view(tmp_path: P
     assert named == ["formation", "settle"]
 
 
+def test_a_narrow_settle_is_named_and_no_two_phase_names_overlap(tmp_path: Path) -> None:
+    """A 2 s settle in a 50 s flight (as the 6- and 12-vehicle flights have it) is still named;
+    the phases before takeoff are named together as pre-flight when there is room; no name
+    touches another."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    phases = [("connect", 0.0), ("arm", 1.0), ("takeoff", 3.0), ("formation", 7.0), ("land", 39.0), ("done", 50.0)]
+    run = load_run(_write_run(tmp_path / "run", ["uav1"], phases=phases, settle={"start_s": 37.0, "land_s": 39.0}))
+    for width_in, expected in ((9.5, {"takeoff", "formation", "settle", "land"}), (30.0, {"pre-flight", "takeoff",
+                                                                                          "formation", "settle", "land"})):
+        fig, axis = plt.subplots(figsize=(width_in, 3))
+        axis.set_xlim(-7.5, 43.5)
+        _shade(axis, run)
+        renderer = fig.canvas.get_renderer()
+        boxes = [text.get_window_extent(renderer) for text in axis.texts]
+        named = {text.get_text() for text in axis.texts}
+        plt.close(fig)
+        assert expected <= named, (width_in, named)
+        assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:]), width_in
+
+
 def test_twelve_vehicles_have_twelve_distinct_line_styles_the_first_ten_solid() -> None:
     styles = [(tuple(entry["color"]), entry.get("linestyle", "-")) for entry in _colour_cycle(12)][:12]
     assert len(set(styles)) == 12
