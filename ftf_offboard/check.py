@@ -1,6 +1,6 @@
 """``ftf-offboard check CONFIG.toml``: validate a config and print what it describes.
 
-Nothing connects. The report lists the vehicles, the graph (connected? who hears the leader?),
+Nothing connects, unless ``--live`` asks to hear the vehicles (:mod:`ftf_offboard.check_live`). The report lists the vehicles, the graph (connected? who hears the leader?),
 the offsets Δ_i, the gains, the limits and the settling times: the paper's bound (25) for the
 vehicles' observer where one exists, and, for the consensus law (10), whose fixed settling
 time T* the paper proves but gives no formula for, the time the graph's slowest mode
@@ -11,8 +11,10 @@ time T* the paper proves but gives no formula for, the time the graph's slowest 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import dataclasses
 import math
+import sys
 from collections.abc import Iterator
 
 import numpy as np
@@ -23,6 +25,7 @@ from ftf_offboard.margins import (
     loop_margins,
     mode_time_constant,
 )
+from ftf_offboard.check_live import DEFAULT_LIVE_WAIT_S, MAX_LIVE_WAIT_S, live_lines, unplaced_message
 from ftf_offboard.config import FlightConfig, VehicleConfig, load_config
 from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import (
@@ -37,6 +40,7 @@ from ftf_offboard.laws import (
 from ftf_offboard.metrics import convergence_time, formation_error_norms
 from ftf_offboard.model import PAPER_DISTURBANCE_RATE_BOUND_NMPS, QuadrotorParams
 from ftf_offboard.slots import assign_slots, slot_points
+from ftf_offboard.supervisor.listen import listen
 from ftf_offboard.trajectories import RampedTrajectory, Trajectory
 
 HOMES_KNOWN = "at rest at each vehicle's takeoff point"
@@ -68,6 +72,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--horizon", type=float, default=DEFAULT_HORIZON_S, metavar="S",
         help=f"length of the measurement run, seconds (default {DEFAULT_HORIZON_S:g})",
     )
+    parser.add_argument(
+        "--live", type=float, nargs="?", const=DEFAULT_LIVE_WAIT_S, default=None, metavar="S",
+        help=f"also listen to the vehicles on the config's links for up to S seconds (default "
+             f"{DEFAULT_LIVE_WAIT_S:g}) and print their positions, separations and slot assignment; "
+             "nothing is sent but stream requests; exit code 1 if a vehicle is not heard",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,10 +86,24 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--threshold: expected a number > 0, got {args.threshold:g}")
     if not (math.isfinite(args.horizon) and 0.0 < args.horizon <= MAX_HORIZON_S):
         raise UsageError(f"--horizon: expected a number in (0, {MAX_HORIZON_S:g}], got {args.horizon:g}")
+    if args.live is not None:
+        if args.offline:
+            raise UsageError("--live: listens on the config's links, which --offline leaves alone; give one of them")
+        if not (math.isfinite(args.live) and 0.0 < args.live <= MAX_LIVE_WAIT_S):
+            raise UsageError(f"--live: expected a wait in (0, {MAX_LIVE_WAIT_S:g}] s, got {args.live:g}")
     config = load_config(args.config, probe_ports=not args.offline)
     probed = "not checked (--offline)" if args.offline else "udpin ports free, serial devices present"
     for line in report_lines(config, threshold_m=args.threshold, horizon_s=args.horizon, connections=probed):
         print(line)
+    if args.live is None:
+        return 0
+    heard = asyncio.run(listen(config, args.live))
+    for line in live_lines(config, heard, args.live):
+        print(line, flush=True)
+    problem = unplaced_message(config, heard, args.live)
+    if problem is not None:
+        print(f"ftf-offboard: {problem}", file=sys.stderr)
+        return 1
     return 0
 
 
