@@ -45,16 +45,24 @@ def test_demo_flies_section4_like_the_pure_simulation_and_lands(children, tmp_pa
         assert (run_dir / figure).stat().st_size > 0
 
     printed = _overall_row(stdout)
-    documented = _overall_row(README.read_text(encoding="utf-8"))
-    # Not to the digit: the flight's start (arming, OFFBOARD) is on the wall clock, and 1 run in 3
-    # here started its formation 0.24 s later with the states a tick and a half behind the
-    # leader (3 cm steady error instead of 0.6 mm, convergence below 5 cm at 8 s instead of 6.5).
-    assert len(printed) == len(documented) == 6, (printed, documented)
-    for got, shown in zip(printed[:4], documented[:4]):  # convergence times, s
-        assert abs(got - shown) <= 2.0, (printed, documented, "update the README's sample table")
-    for got, shown in zip(printed[4:], documented[4:]):  # steady-state errors, m
-        assert shown / 100.0 <= got <= 100.0 * shown, (printed, documented, "update the README's sample table")
+    # Not to the digit: the simulator's time before the supervisor streams runs on the wall
+    # clock. Five demos on a quiet machine printed the same row; of two run side by side under a
+    # load average of 4.5, one started its formation a tick later and read 1.50e-03 m for
+    # 1.48e-03 m. (Earlier, 1 run in 3 here started 0.24 s later with 3 cm of steady error; not
+    # seen in those 7 runs, and it would fail these bounds.) They catch a sample table gone
+    # stale, which ±2 s / ×100 did not (6.27e-04 m shown, 1.48e-03 m printed).
+    for documented in (_overall_row(README.read_text(encoding="utf-8")), _overall_row_of_docs_table()):
+        assert len(printed) == len(documented) == 6, (printed, documented)
+        for got, shown in zip(printed[:4], documented[:4]):  # convergence times, s
+            assert abs(got - shown) <= CONVERGENCE_SLACK_S, (printed, documented, "update the sample tables")
+        for got, shown in zip(printed[4:], documented[4:]):  # steady-state errors, m
+            assert shown / STEADY_FACTOR <= got <= STEADY_FACTOR * shown, (printed, documented, "update the sample tables")
 
+
+CONVERGENCE_SLACK_S = 0.5
+"""How far a printed convergence time may be from the documented one, s (25 ticks)."""
+STEADY_FACTOR = 2.0
+"""How many times larger or smaller a printed steady-state error may be than the documented one."""
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -62,4 +70,11 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def _overall_row(text: str) -> list[float]:
     """The numbers of the first ``overall | ...`` row of a demo table in ``text``."""
     row = next(line for line in text.splitlines() if line.startswith("overall "))
+    return [float(number) for number in re.findall(r"(\d+\.\d+(?:e[-+]\d+)?) (?:s|m)", row)]
+
+
+def _overall_row_of_docs_table() -> list[float]:
+    """The numbers of the ``| overall | ...`` row of the demo's table in docs/supervisor.md."""
+    text = (README.parent / "docs" / "supervisor.md").read_text(encoding="utf-8")
+    row = next(line for line in text.splitlines() if line.startswith("| overall |"))
     return [float(number) for number in re.findall(r"(\d+\.\d+(?:e[-+]\d+)?) (?:s|m)", row)]
