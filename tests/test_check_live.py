@@ -25,9 +25,9 @@ LIVE_WAIT_S = 20.0
 matters when the test would fail."""
 
 
-def _config(directory: Path, base_port: int) -> Path:
-    vehicles = "".join(f'[[vehicles]]\nname = "v{i}"\nurl = "udpin://127.0.0.1:{base_port + i}"\nsystem_id = {i + 1}\n\n'
-                       for i in range(4))
+def _config(directory: Path, base_port: int, autopilot: str = "px4") -> Path:
+    vehicles = "".join(f'[[vehicles]]\nname = "v{i}"\nurl = "udpin://127.0.0.1:{base_port + i}"\nsystem_id = {i + 1}\n'
+                       f'autopilot = "{autopilot}"\n\n' for i in range(4))
     path = directory / "mirrored.toml"
     path.write_text(f"""[mission]
 takeoff_altitude_m = 1.5
@@ -56,12 +56,13 @@ min_separation_m = 1.0
     return path
 
 
-def _simulator(children: Any, base_port: int, starts: tuple[tuple[float, float, float], ...]) -> None:
+def _simulator(children: Any, base_port: int, starts: tuple[tuple[float, float, float], ...],
+               autopilot: str = "px4") -> None:
     """The built-in simulator in real time, vehicle i sending to base_port + i."""
     positions = ";".join(",".join(f"{c:g}" for c in p) for p in starts)
     child = children.ftf_offboard("sim", "--count", str(len(starts)), "--target-base-port", str(base_port),
                                   "--bind-base-port", str(base_port + 4), "--gcs-port", "0",
-                                  f"--initial-positions={positions}")
+                                  f"--initial-positions={positions}", "--autopilot", autopilot)
     line = child.stdout.readline()
     assert line.startswith("ready:"), (line, child.stderr.read() if child.poll() is not None else "")
 
@@ -76,10 +77,13 @@ def _live_section(stdout: str) -> list[str]:
     return lines[next(i for i, line in enumerate(lines) if line.startswith("live: ")):]
 
 
-def test_live_check_prints_where_the_vehicles_are_and_who_takes_which_slot(children: Any, tmp_path: Path) -> None:
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_live_check_prints_where_the_vehicles_are_and_who_takes_which_slot(children: Any, tmp_path: Path,
+                                                                          autopilot: str) -> None:
+    """PX4 streams positions unasked; ArduPilot only once asked (the stream requests)."""
     base = free_udp_port_block(8)
-    _simulator(children, base, MIRRORED_STARTS)
-    result = _check(str(_config(tmp_path, base)), "--live", f"{LIVE_WAIT_S:g}")
+    _simulator(children, base, MIRRORED_STARTS, autopilot)
+    result = _check(str(_config(tmp_path, base, autopilot)), "--live", f"{LIVE_WAIT_S:g}")
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
     live = _live_section(result.stdout)
