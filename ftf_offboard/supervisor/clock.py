@@ -49,6 +49,15 @@ class Clock(Protocol):
         ``time_s`` of its own clock; return the sample's time on this clock."""
         ...
 
+    def lags(self) -> list[float]:
+        """Per vehicle, how far its latest sample is behind the newest, s (see :meth:`VehicleClock.lags`)."""
+        ...
+
+    def shift(self, shifts_s: dict[int, float]) -> dict[int, float]:
+        """Map each vehicle's samples later by ``shifts_s[vehicle]`` (see :meth:`VehicleClock.shift`):
+        each vehicle moved, with its latest sample's new time on this clock."""
+        ...
+
     def shared_offset_s(self) -> float:
         """What to add to this clock's time to get a time that other processes share (the
         distributed agents agree on the formation start in it)."""
@@ -76,6 +85,14 @@ class WallClock:
     def observe(self, vehicle: int, time_s: float) -> float:
         """Wall time does not follow the vehicles: a sample is as old as its arrival."""
         return self.now()
+
+    def lags(self) -> list[float]:
+        """No vehicle is behind another: every sample is stamped with its arrival."""
+        return []
+
+    def shift(self, shifts_s: dict[int, float]) -> dict[int, float]:
+        """Nothing to move: every sample is stamped with its arrival."""
+        return {}
 
     def shared_offset_s(self) -> float:
         """Unix time of this clock's zero: agents on several computers need synchronised
@@ -144,6 +161,35 @@ class VehicleClock:
             if not self._pending:
                 self._reached.set()
         return t
+
+    def lags(self) -> list[float]:
+        """Per vehicle, how far its latest sample is behind the newest any vehicle reported, s
+        (inf before its first sample)."""
+        known = [t for t in self._latest if t > float("-inf")]
+        newest = max(known) if known else float("-inf")
+        return [newest - t if t > float("-inf") else float("inf") for t in self._latest]
+
+    def shift(self, shifts_s: dict[int, float]) -> dict[int, float]:
+        """Move each vehicle's offset later by ``shifts_s[vehicle]`` seconds (its samples map
+        that much later from now on); return each vehicle moved with its latest sample's new time.
+
+        For a lag that stays the same while every vehicle streams each tick (lockstep: each
+        tick's telemetry carries that tick's time; the sequencer takes the smallest lag over
+        its pre-stream, so a lost datagram does not count): an offset fixed at a first sample
+        that had waited in a socket's queue maps that vehicle's every later sample as older than
+        it is, by that wait, for the whole flight (seen: 5 of 6 vehicles 0.04–0.12 s late, the
+        law's prediction carrying their positions that far ahead, 3 cm of formation error)."""
+        moved: dict[int, float] = {}
+        for vehicle, shift_s in shifts_s.items():
+            offset = self._offsets_s[vehicle]
+            if offset is None:
+                continue
+            self._offsets_s[vehicle] = offset + shift_s
+            self._latest[vehicle] += shift_s
+            self._now = max(self._now, self._latest[vehicle])
+            self._lagging[vehicle] = False
+            moved[vehicle] = self._latest[vehicle]
+        return moved
 
     def shared_offset_s(self) -> float:
         """Minus the first reporting vehicle's offset: shared time is the vehicles' own time

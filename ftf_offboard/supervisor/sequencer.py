@@ -58,6 +58,9 @@ DATA_STREAM_FALLBACK_REQUESTS = 2
 """SET_MESSAGE_INTERVAL rounds without any ATTITUDE after which REQUEST_DATA_STREAM is also sent."""
 INTERVAL_REQUEST_PERIOD_S = 2.0
 """While connecting, SET_MESSAGE_INTERVAL is repeated this often, seconds."""
+CLOCK_LAG_TOLERANCE_S = 1e-3
+"""A vehicle behind the newest sample by no more than this on the clock is in step (telemetry
+times are whole milliseconds), s."""
 PRESTREAM_S = 1.0
 """Setpoints streamed before asking for OFFBOARD, seconds (PX4 v1.16 docs ask for > 1 s)."""
 COMMAND_RETRY_S = 0.5
@@ -220,6 +223,8 @@ class Sequencer:
         self._leave_requests: list[tuple[int, str]] = []
         self._formation_gate = formation_gate
         self._settled_s: float | None = None
+        self._smallest_clock_lag_s = np.full(n, np.inf)
+        """Per vehicle, the smallest lag behind the newest sample seen on a pre-stream tick, s."""
 
     # -- events from outside ------------------------------------------------------------------
 
@@ -521,9 +526,26 @@ class Sequencer:
                 self.formation_yaw[:] = heading
 
     def _stream(self, now_s: float) -> TickPlan:
+        lags = self.state.clock.lags()
+        if lags:
+            self._smallest_clock_lag_s = np.minimum(self._smallest_clock_lag_s, lags)
         if now_s - self.phase_start_s >= PRESTREAM_S:
+            self._line_up_clock(now_s)
             self._enter(Phase.OFFBOARD, now_s)
         return self._idle()
+
+    def _line_up_clock(self, now_s: float) -> None:
+        """Through the pre-stream every vehicle answers each tick with that tick's telemetry, so
+        a vehicle that was behind the newest on every tick of it is behind on the clock only
+        (a first sample that waited in a socket's queue): map its samples later by that lag,
+        up to the telemetry timeout (a link later than that is left to the staleness failsafe)."""
+        limit = self.config.failsafe.telemetry_timeout_s
+        shifts = {int(i): float(lag) for i, lag in enumerate(self._smallest_clock_lag_s)
+                  if CLOCK_LAG_TOLERANCE_S < lag <= limit}
+        moved = self.state.shift_clock(shifts)
+        if moved:
+            lines = ", ".join(f"{self.config.vehicles[i].name} {shifts[i]:.2f} s" for i in moved)
+            self._event(f"{now_s:.2f} s: vehicle clock: lined up the vehicles late by every pre-stream tick ({lines})")
 
     def _offboard(self, now_s: float) -> TickPlan:
         pending = False

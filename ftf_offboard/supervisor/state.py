@@ -320,6 +320,14 @@ class FleetState:
         self.origin_enu[vehicle] = here - frames.ned_to_enu(self.position_ned[vehicle])
         self.origin_known[vehicle] = True
 
+    def shift_clock(self, shifts_s: dict[int, float]) -> list[int]:
+        """Map vehicles' samples later on the clock (:meth:`VehicleClock.shift`), their link ages
+        with them; the vehicles moved."""
+        moved = self.clock.shift(shifts_s)
+        for vehicle, time_s in moved.items():
+            self.sample_clock_s[vehicle] = time_s
+        return sorted(moved)
+
     def freeze_origins(self) -> None:
         """Stop measuring origins (called once the vehicles are about to take off)."""
         self.origin_frozen[:] = True
