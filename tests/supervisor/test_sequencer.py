@@ -547,3 +547,41 @@ def test_at_the_mission_end_the_formation_holds_at_rest_before_it_lands(tmp_path
         assert sequencer.phase is Phase.LAND
 
     _run(tmp_path, at_rest_at_once)
+
+
+# -- the vehicle clock ----------------------------------------------------------------------------
+
+
+def test_vehicles_late_on_every_pre_stream_tick_are_lined_up_before_offboard(tmp_path: Path) -> None:
+    """uav2's first sample (vehicle time 0.00) is read only after uav1 has reported 0.12, so
+    uav2 maps 0.12 s ahead and uav1 and uav3 look 0.12 s late on every tick. Through the
+    pre-stream they are lined up by their smallest lag: uav3's lost datagrams (every 5th tick)
+    add to its lag on those ticks but not to its shift."""
+    def check(fleet: Fleet, links: Links) -> None:
+        for i in range(3):
+            fleet.heartbeat(i, Px4Mode.AUTO_LOITER, armed=False)
+            fleet.hover_thrust(i)
+        fleet.sample(0, 0.0)
+        fleet.sample(0, 0.12)
+        fleet.sample(1, 0.0)  # waited 0.12 s in its socket's queue
+        fleet.sample(2, 0.12)
+        sequencer = Sequencer(fleet.config, fleet.state, links)
+        sequencer.step(fleet.state.clock.now())
+        assert sequencer.phase is Phase.STREAM
+        t = 0.12
+        while sequencer.phase is Phase.STREAM and t < 3.0:
+            t += 0.02
+            for i in range(3):
+                if not (i == 2 and round(t / 0.02) % 5 == 0):
+                    fleet.sample(i, t)
+            sequencer.step(fleet.state.clock.now())
+        assert sequencer.phase is Phase.OFFBOARD
+        lined_up = [e for e in sequencer.record.events if "vehicle clock: lined up" in e]
+        assert len(lined_up) == 1 and lined_up[0].endswith("(uav1 0.12 s, uav3 0.12 s)"), sequencer.record.events
+        t += 0.02
+        for i in range(3):
+            fleet.sample(i, t)
+        assert max(fleet.state.clock.lags()) < 1e-9
+        assert np.all(fleet.state.link_age_s(fleet.state.clock.now()) < 1e-9)
+
+    _run(tmp_path, check)
