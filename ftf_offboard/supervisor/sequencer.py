@@ -58,6 +58,9 @@ DATA_STREAM_FALLBACK_REQUESTS = 2
 """SET_MESSAGE_INTERVAL rounds without any ATTITUDE after which REQUEST_DATA_STREAM is also sent."""
 INTERVAL_REQUEST_PERIOD_S = 2.0
 """While connecting, SET_MESSAGE_INTERVAL is repeated this often, seconds."""
+CLOCK_LAG_TOLERANCE_S = 1e-3
+"""A vehicle behind the newest sample by no more than this on the clock is in step (telemetry
+times are whole milliseconds), s."""
 PRESTREAM_S = 1.0
 """Setpoints streamed before asking for OFFBOARD, seconds (PX4 v1.16 docs ask for > 1 s)."""
 COMMAND_RETRY_S = 0.5
@@ -215,11 +218,13 @@ class Sequencer:
         self._too_close: set[tuple[int, int]] = set()
         self._leader_clock: LeaderClock | None = None
         self._return_requests: list[int | None] = []
-        self._hold_requests: list[bool] = []
+        self._hold_requests: list[tuple[bool, float | None]] = []
         self._settle_start_s: float | None = None
         self._leave_requests: list[tuple[int, str]] = []
         self._formation_gate = formation_gate
         self._settled_s: float | None = None
+        self._smallest_clock_lag_s = np.full(n, np.inf)
+        """Per vehicle, the smallest lag behind the newest sample seen on a pre-stream tick, s."""
 
     # -- events from outside ------------------------------------------------------------------
 
@@ -234,10 +239,13 @@ class Sequencer:
         others regroup on the leader as after a link loss. Acted on at the next tick."""
         self._leave_requests.append((vehicle, reason))
 
-    def request_hold(self, hold: bool) -> None:
+    def request_hold(self, hold: bool, at_s: float | None = None) -> None:
         """An operator's hold (the leader slows to rest on its path and the formation hovers
-        there; the mission's clock stops) or resume; acted on at the next formation tick."""
-        self._hold_requests.append(hold)
+        there; the mission's clock stops) or resume; acted on at the next tick, in the
+        formation phase only (ignored, with an event, in any other). ``at_s``: the clock time,
+        at most the next tick's, the leader's clock starts to change (agents agree on one, so
+        that every agent's τ stays the same); None: at the next tick."""
+        self._hold_requests.append((hold, at_s))
 
     def request_return(self, vehicle: int | None) -> None:
         """Send ``vehicle`` (None: every vehicle we command) to its own home, to land there
@@ -258,14 +266,14 @@ class Sequencer:
 
     def _serve_hold_requests(self, now_s: float) -> None:
         requests, self._hold_requests = self._hold_requests, []
-        if self._leader_clock is None:
-            if requests:
-                self._event(f"{now_s:.2f} s: {'hold' if requests[-1] else 'resume'} ignored: not in formation")
-            return
-        for hold in requests:
-            if hold != self._leader_clock.holding:
-                (self._leader_clock.hold if hold else self._leader_clock.resume)(now_s)
-                self._event(f"{now_s:.2f} s: {'holding: the leader slows to rest' if hold else 'resuming'} "
+        clock = self._leader_clock if self.phase is Phase.FORMATION else None
+        for hold, at_s in requests:
+            change_s = now_s if at_s is None else min(at_s, now_s)
+            if clock is None or change_s < clock.start_s:
+                self._event(f"{now_s:.2f} s: {'hold' if hold else 'resume'} ignored: not in formation")
+            elif hold != clock.holding:
+                (clock.hold if hold else clock.resume)(change_s)
+                self._event(f"{change_s:.2f} s: {'holding: the leader slows to rest' if hold else 'resuming'} "
                             f"(over {HOLD_RAMP_S:g} s)")
 
     def _serve_leave_requests(self, now_s: float) -> None:
@@ -316,6 +324,8 @@ class Sequencer:
         self._watch_safety(now_s)
         self._serve_leave_requests(now_s)
         self._serve_return_requests(now_s)
+        if self.phase is not Phase.FORMATION:
+            self._serve_hold_requests(now_s)  # each ignored, with an event
         if self.stop_reason and self.phase not in (Phase.LAND, Phase.DONE):
             self._begin_landing(now_s)
         handler = {
@@ -516,9 +526,26 @@ class Sequencer:
                 self.formation_yaw[:] = heading
 
     def _stream(self, now_s: float) -> TickPlan:
+        lags = self.state.clock.lags()
+        if lags:
+            self._smallest_clock_lag_s = np.minimum(self._smallest_clock_lag_s, lags)
         if now_s - self.phase_start_s >= PRESTREAM_S:
+            self._line_up_clock(now_s)
             self._enter(Phase.OFFBOARD, now_s)
         return self._idle()
+
+    def _line_up_clock(self, now_s: float) -> None:
+        """Through the pre-stream every vehicle answers each tick with that tick's telemetry, so
+        a vehicle that was behind the newest on every tick of it is behind on the clock only
+        (a first sample that waited in a socket's queue): map its samples later by that lag,
+        up to the telemetry timeout (a link later than that is left to the staleness failsafe)."""
+        limit = self.config.failsafe.telemetry_timeout_s
+        shifts = {int(i): float(lag) for i, lag in enumerate(self._smallest_clock_lag_s)
+                  if CLOCK_LAG_TOLERANCE_S < lag <= limit}
+        moved = self.state.shift_clock(shifts)
+        if moved:
+            lines = ", ".join(f"{self.config.vehicles[i].name} {shifts[i]:.2f} s" for i in moved)
+            self._event(f"{now_s:.2f} s: vehicle clock: lined up the vehicles late by every pre-stream tick ({lines})")
 
     def _offboard(self, now_s: float) -> TickPlan:
         pending = False
