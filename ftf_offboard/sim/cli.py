@@ -29,6 +29,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="vehicle i sends to this port + i (default 14540, PX4's API port)")
     parser.add_argument("--single-target-port", action="store_true",
                         help="every vehicle sends to --target-base-port (as PX4 does from instance 10 on)")
+    parser.add_argument("--vehicles-per-target-port", type=int, default=None, metavar="K",
+                        help="vehicles share target ports by K: vehicle i sends to --target-base-port + i // K "
+                             "with system id --sysid-base + i %% K (more than 254 vehicles in one process)")
     parser.add_argument("--bind-base-port", type=int, default=14580,
                         help="vehicle i binds this port + i (default 14580)")
     parser.add_argument("--gcs-port", type=int, default=GCS_PORT, metavar="PORT",
@@ -122,7 +125,8 @@ def options_from_args(args: argparse.Namespace) -> SwarmOptions:
     """The :class:`SwarmOptions` the command line asks for (validated; UsageError if bad)."""
     options = SwarmOptions(
         count=args.count, host=args.host, target_base_port=args.target_base_port,
-        single_target_port=args.single_target_port, bind_base_port=args.bind_base_port, gcs_port=args.gcs_port or None,
+        single_target_port=args.single_target_port, vehicles_per_target_port=args.vehicles_per_target_port,
+        bind_base_port=args.bind_base_port, gcs_port=args.gcs_port or None,
         system_id_base=args.sysid_base, initial_positions_enu=_positions(args.initial_positions),
         home=_home(args.home),
         speed=args.speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
@@ -142,11 +146,13 @@ async def _serve(options: SwarmOptions) -> int:
         loop.add_signal_handler(signum, stop.set)
     async with Swarm(options) as swarm:
         ports = swarm.bound_ports
-        targets = options.target_base_port if options.single_target_port else (
-            f"{options.target_base_port}-{options.target_base_port + options.count - 1}")
+        last_port = options.target_port(options.count - 1)
+        targets = options.target_base_port if last_port == options.target_base_port else (
+            f"{options.target_base_port}-{last_port}")
+        last_system_id = max(options.system_id(i) for i in range(min(options.count, 255)))
         print(
             f"ready: {options.count} vehicles, sysid {options.system_id_base}-"
-            f"{options.system_id_base + options.count - 1}, bound {options.host}:{ports[0]}-{ports[-1]}, "
+            f"{last_system_id}, bound {options.host}:{ports[0]}-{ports[-1]}, "
             f"sending to {options.host}:{targets}"
             + (f", GCS {options.gcs_port}" if options.gcs_port is not None else "")
             + (f", TCP {', '.join(str(p) for p in swarm.tcp_ports)}" if options.tcp_base_port is not None else "")

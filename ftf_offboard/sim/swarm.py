@@ -46,6 +46,8 @@ from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
 from ftf_offboard.sim.vehicle import COMPONENT_ID, Link, Vehicle
 
 MAX_SYSTEM_ID = 254
+MAX_VEHICLES = 4000
+"""Vehicles one process may host when they share target ports by at most 254."""
 MAX_SPEED_FACTOR = 1000.0
 """Fastest simulated time, simulated seconds per wall second."""
 MAX_LOCKSTEP_PERIOD_S = 1.0
@@ -67,10 +69,15 @@ class SwarmOptions:
         target_base_port: vehicle i sends to ``host:target_base_port + i`` (PX4: 14540 + i).
         single_target_port: every vehicle sends to ``target_base_port`` (PX4 puts instances ≥ 10
             on one port; sysids tell them apart).
+        vehicles_per_target_port: if set (K), vehicles share target ports by K: vehicle i sends
+            to ``target_base_port + i // K`` with system id ``system_id_base + i % K``, so one
+            process can host more vehicles than one byte of system ids tells apart on one port
+            (the supervisor opens one ``udpin`` connection per port).
         bind_base_port: vehicle i binds ``bind_base_port + i`` (PX4: 14580 + i).
         gcs_port: if set, each vehicle also streams to ``host:gcs_port`` from its own second
             socket (ephemeral port), at PX4's ground-station rates (QGroundControl: 14550).
-        system_id_base: vehicle i has system id ``system_id_base + i``, component 1.
+        system_id_base: vehicle i has system id ``system_id_base + i`` (``+ i % K`` when sharing
+            target ports by K), component 1.
         initial_positions_enu: ``(count, 3)`` start points in the shared world ENU frame, m;
             default: a row along East, 2 m apart, on the ground (z = 0). Each vehicle's
             LOCAL_POSITION_NED is relative to its own start point; its ground is at its start z.
@@ -106,6 +113,7 @@ class SwarmOptions:
     host: str = "127.0.0.1"
     target_base_port: int = 14540
     single_target_port: bool = False
+    vehicles_per_target_port: int | None = None
     bind_base_port: int = 14580
     gcs_port: int | None = None
     system_id_base: int = 1
@@ -125,6 +133,18 @@ class SwarmOptions:
     tcp_base_port: int | None = None
     tcp_port_step: int = 10
     pack_datagrams: bool = False
+
+    def system_id(self, vehicle: int) -> int:
+        """Vehicle ``vehicle``'s system id."""
+        per_port = self.vehicles_per_target_port
+        return self.system_id_base + (vehicle if per_port is None else vehicle % per_port)
+
+    def target_port(self, vehicle: int) -> int:
+        """The port vehicle ``vehicle`` sends its telemetry to (on ``host``)."""
+        if self.single_target_port:
+            return self.target_base_port
+        per_port = self.vehicles_per_target_port
+        return self.target_base_port + (vehicle if per_port is None else vehicle // per_port)
 
     @property
     def resolved_inner_loop(self) -> str:
@@ -150,10 +170,17 @@ class SwarmOptions:
             raise UsageError(f"inner loop must be one of {', '.join(INNER_LOOPS)}, got {self.inner_loop!r}")
         if self.estimator_error not in ESTIMATOR_ERRORS:
             raise UsageError(f"estimator error must be one of {', '.join(ESTIMATOR_ERRORS)}, got {self.estimator_error!r}")
-        if not 1 <= self.count <= MAX_SYSTEM_ID:
-            raise UsageError(f"count must be 1–{MAX_SYSTEM_ID}, got {self.count}")
-        if not (1 <= self.system_id_base and self.system_id_base + self.count - 1 <= MAX_SYSTEM_ID):
-            raise UsageError(f"system ids {self.system_id_base}..{self.system_id_base + self.count - 1} leave 1–254")
+        per_port = self.vehicles_per_target_port
+        if per_port is not None and self.single_target_port:
+            raise UsageError("vehicles per target port and a single target port exclude each other")
+        if per_port is not None and not 1 <= per_port <= MAX_SYSTEM_ID:
+            raise UsageError(f"vehicles per target port must be 1–{MAX_SYSTEM_ID}, got {per_port}")
+        max_count = MAX_SYSTEM_ID if per_port is None else MAX_VEHICLES
+        if not 1 <= self.count <= max_count:
+            raise UsageError(f"count must be 1–{max_count}, got {self.count}")
+        last_system_id = self.system_id(self.count - 1 if per_port is None else min(per_port, self.count) - 1)
+        if not (1 <= self.system_id_base and last_system_id <= MAX_SYSTEM_ID):
+            raise UsageError(f"system ids {self.system_id_base}..{last_system_id} leave 1–254")
         ports = {"target base port": self.target_base_port, "bind base port": self.bind_base_port}
         for name, base in ports.items():
             if not (1 <= base and base + self.count - 1 <= 65535):
@@ -204,7 +231,7 @@ class Swarm:
         self.options = options
         positions, overrides = options.validated()
         self.clock = SimClock(options.physics_rate_hz, options.speed)
-        system_ids = [options.system_id_base + i for i in range(options.count)]
+        system_ids = [options.system_id(i) for i in range(options.count)]
         self.fleet = Fleet(positions, system_ids, overrides, self.clock, inner_loop=options.resolved_inner_loop,
                            autopilot=options.autopilot)
         self.estimator = EstimatorError(len(positions), seed=options.system_id_base) \
@@ -238,9 +265,8 @@ class Swarm:
         options = self.options
         try:
             for i, vehicle in enumerate(self.vehicles):
-                target_port = options.target_base_port + (0 if options.single_target_port else i)
                 await self._open_link(vehicle, (options.host, options.bind_base_port + i),
-                                      (options.host, target_port), link_rates_hz(options.autopilot, False))
+                                      (options.host, options.target_port(i)), link_rates_hz(options.autopilot, False))
                 if options.gcs_port is not None:
                     await self._open_link(vehicle, (options.host, 0), (options.host, options.gcs_port),
                                           link_rates_hz(options.autopilot, True))

@@ -45,6 +45,18 @@ def test_sim_prints_ready_and_stops_cleanly_on_sigterm(children: ChildProcesses)
     assert child.wait(10) == 0
 
 
+def test_ready_line_names_the_shared_target_ports_and_system_ids(children: ChildProcesses) -> None:
+    ports = free_udp_port_block(5)
+    child = children.ftf_offboard(
+        "sim", "--count", "3", "--target-base-port", str(ports), "--vehicles-per-target-port", "2",
+        "--bind-base-port", str(ports + 2), "--gcs-port", "0", "--initial-positions", "0,0,0;3,0,0;6,0,0",
+    )
+    line = _ready_line(child)
+    assert "3 vehicles, sysid 1-2" in line and f"sending to 127.0.0.1:{ports}-{ports + 1}" in line, line
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(10) == 0
+
+
 @pytest.mark.parametrize(
     "arguments, fragment",
     [
@@ -57,6 +69,7 @@ def test_sim_prints_ready_and_stops_cleanly_on_sigterm(children: ChildProcesses)
         (["--home", "nan,0,0"], "--home"),
         (["--initial-positions", "nan,0,0"], "initial positions"),
         (["--param", "MPC_THR_HOVER=nan"], "MPC_THR_HOVER"),
+        (["--vehicles-per-target-port", "0"], "vehicles per target port"),
     ],
 )
 def test_bad_arguments_are_one_line_exit_2(children: ChildProcesses, arguments: list[str], fragment: str) -> None:

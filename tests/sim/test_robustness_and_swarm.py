@@ -139,6 +139,37 @@ def test_single_target_port_and_gcs_link_carry_every_vehicle() -> None:
         thread.stop()
 
 
+def test_vehicles_per_target_port_spreads_the_fleet_over_ports_by_system_id() -> None:
+    """Three vehicles, two per port: port P carries system ids 1 and 2, port P + 1 system id 1
+    (vehicle 3), and each vehicle answers on its own bound port."""
+    ports = free_udp_port_block(5)
+    from ftf_offboard.sim import SwarmOptions
+    from tests.sim.conftest import SwarmThread
+
+    thread = SwarmThread(SwarmOptions(count=3, target_base_port=ports, bind_base_port=ports + 2,
+                                      vehicles_per_target_port=2))
+    thread.start()
+    clients = [Client(ports), Client(ports + 1)]
+    try:
+        seen: list[set[int]] = [set(), set()]
+        for _ in range(2000):
+            for client, systems in zip(clients, seen):
+                message = client.recv(0.05)
+                if message is not None and message.get_type() == "HEARTBEAT":
+                    systems.add(message.get_srcSystem())
+            if seen == [{1, 2}, {1}]:
+                break
+        assert seen == [{1, 2}, {1}]
+        assert clients[1].command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
+        clients[1].wait("HEARTBEAT", 3.0, lambda m: m.base_mode & 128)  # vehicle 3 armed over its own port
+        clients[0].drain()
+        assert not clients[0].heartbeat().base_mode & 128, "vehicle 1, also system id 1, stays disarmed"
+    finally:
+        for client in clients:
+            client.close()
+        thread.stop()
+
+
 def _odd_message(rng: random.Random, message_class: type) -> object | None:
     """A well-formed message of ``message_class`` with extreme field values (NaN, ±inf, limits)."""
     floats = [0.0, 1.0, -1.0, 0.5, 1e30, -1e30, float("nan"), float("inf"), 176.0, 400.0, 511.0, 512.0,

@@ -178,6 +178,25 @@ def test_swarm_options_reject_bad_values() -> None:
         SwarmOptions(count=2, initial_positions_enu=[[0, 0, 0]]).validated()
     positions, overrides = SwarmOptions(count=2, disturbances=False).validated()
     assert positions.shape == (2, 3) and overrides["SIM_DIST_ROLL"] == 0.0
+    with pytest.raises(UsageError, match="count must be 1–254"):
+        SwarmOptions(count=300).validated()
+    with pytest.raises(UsageError, match="exclude each other"):
+        SwarmOptions(count=2, vehicles_per_target_port=1, single_target_port=True).validated()
+    with pytest.raises(UsageError, match="vehicles per target port must be 1–254"):
+        SwarmOptions(count=2, vehicles_per_target_port=255).validated()
+    with pytest.raises(UsageError, match=r"system ids 100\.\.299"):
+        SwarmOptions(count=300, vehicles_per_target_port=200, system_id_base=100).validated()
+
+
+def test_vehicles_share_target_ports_by_k_with_system_ids_modulo_k() -> None:
+    options = SwarmOptions(count=450, target_base_port=20000, vehicles_per_target_port=200, system_id_base=3)
+    positions, _ = options.validated()
+    assert positions.shape == (450, 3)
+    assert [options.target_port(i) for i in (0, 199, 200, 399, 400, 449)] == [20000, 20000, 20001, 20001, 20002, 20002]
+    assert [options.system_id(i) for i in (0, 199, 200, 449)] == [3, 202, 3, 52]
+    unshared = SwarmOptions(count=3, target_base_port=20000)
+    assert [unshared.target_port(i) for i in range(3)] == [20000, 20001, 20002]
+    assert [unshared.system_id(i) for i in range(3)] == [1, 2, 3]
 
 
 def test_return_climbs_flies_home_lands_and_disarms() -> None:
