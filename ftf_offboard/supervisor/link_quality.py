@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -171,63 +171,70 @@ class Finding:
     land: bool = False
 
 
-@dataclass
-class _Track:
-    history: deque[tuple[float, int, int]] = field(default_factory=deque)
-    degraded: bool = False
-    landed: bool = False
-    loss: float | None = None
-    worst_loss: float = 0.0
-    worst_age_s: float = 0.0
-    warnings: int = 0
-
-
 class LinkQualityMonitor:
-    """Windowed loss per vehicle from its :class:`VehicleSequences`, judged against ``policy``."""
+    """Windowed loss per vehicle from its :class:`VehicleSequences`, judged against ``policy``.
+
+    Every vehicle's window shares one clock, so the history is one deque of ``(time, received
+    (n,), lost (n,))`` and each update judges the whole fleet with array operations; only the
+    vehicles crossing a threshold cost Python work (their findings)."""
 
     def __init__(self, sequences: list[VehicleSequences], names: list[str], policy: LinkPolicy) -> None:
         self.sequences = sequences
         self.names = names
         self.policy = policy
-        self._tracks = [_Track() for _ in sequences]
+        count = len(sequences)
+        self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._loss = np.full(count, np.nan)
+        """Each vehicle's loss fraction over the current window (nan: not judged yet)."""
+        self._worst_loss = np.zeros(count)
+        self._worst_age_s = np.zeros(count)
+        self._degraded = np.zeros(count, dtype=bool)
+        self._landed = np.zeros(count, dtype=bool)
+        self._warnings = np.zeros(count, dtype=np.int64)
 
     def update(self, now_s: float, ages_s: np.ndarray, flying: list[bool]) -> list[Finding]:
         """Advance the windows to ``now_s`` (clock time); ``ages_s``: each vehicle's telemetry
         age; ``flying``: whether the policy may act on it (commanded or waiting). Returns the
         findings of this update (usually none)."""
-        findings: list[Finding] = []
         policy = self.policy
-        for i, (sequences, track) in enumerate(zip(self.sequences, self._tracks)):
-            age = float(ages_s[i])
-            if math.isfinite(age) and age > track.worst_age_s:
-                track.worst_age_s = age
-            received, lost = sequences.totals()
-            history = track.history
-            history.append((now_s, received, lost))
-            while len(history) > 2 and history[1][0] <= now_s - policy.window_s:
-                history.popleft()
-            _, received_then, lost_then = history[0]
-            expected = (received - received_then) + (lost - lost_then)
-            if now_s - history[0][0] < policy.window_s or expected < MIN_WINDOW_FRAMES:
-                track.loss = None
-                continue
-            loss = max(0.0, (lost - lost_then) / expected)
-            track.loss = loss
-            track.worst_loss = max(track.worst_loss, loss)
-            name = self.names[i]
-            if loss >= policy.land_fraction and flying[i] and not track.landed:
-                track.landed = True
-                findings.append(Finding(i, f"{name}: link lost {loss:.0%} of its frames over the last "
+        ages = np.asarray(ages_s, dtype=float)
+        finite = np.isfinite(ages)
+        self._worst_age_s[finite] = np.maximum(self._worst_age_s[finite], ages[finite])
+        totals = np.array([sequences.totals() for sequences in self.sequences], dtype=np.int64).reshape(-1, 2)
+        received, lost = totals[:, 0], totals[:, 1]
+        history = self._history
+        history.append((now_s, received, lost))
+        while len(history) > 2 and history[1][0] <= now_s - policy.window_s:
+            history.popleft()
+        then_s, received_then, lost_then = history[0]
+        lost_in_window = lost - lost_then
+        expected = (received - received_then) + lost_in_window
+        if now_s - then_s < policy.window_s:
+            self._loss[:] = np.nan
+            return []
+        judged = expected >= MIN_WINDOW_FRAMES
+        loss = np.where(judged, np.maximum(0.0, lost_in_window / np.maximum(expected, 1)), np.nan)
+        self._loss = loss
+        self._worst_loss[judged] = np.maximum(self._worst_loss[judged], loss[judged])
+        land = judged & (loss >= policy.land_fraction) & np.asarray(flying, dtype=bool) & ~self._landed
+        warn = judged & (loss >= policy.warn_fraction) & ~self._degraded
+        recover = judged & self._degraded & (loss < RECOVERY_FACTOR * policy.warn_fraction)
+        findings: list[Finding] = []
+        for i in np.flatnonzero(land | warn | recover).tolist():
+            name, fraction = self.names[i], float(loss[i])
+            if land[i]:
+                self._landed[i] = True
+                findings.append(Finding(i, f"{name}: link lost {fraction:.0%} of its frames over the last "
                                            f"{policy.window_s:g} s (land at {policy.land_fraction:.0%}): "
                                            "it cannot hold the formation, landing it", land=True))
-            if loss >= policy.warn_fraction and not track.degraded:
-                track.degraded = True
-                track.warnings += 1
-                findings.append(Finding(i, f"{name}: link degraded: {loss:.0%} of its frames lost over the last "
+            if warn[i]:
+                self._degraded[i] = True
+                self._warnings[i] += 1
+                findings.append(Finding(i, f"{name}: link degraded: {fraction:.0%} of its frames lost over the last "
                                            f"{policy.window_s:g} s (warn at {policy.warn_fraction:.0%})"))
-            elif track.degraded and loss < RECOVERY_FACTOR * policy.warn_fraction:
-                track.degraded = False
-                findings.append(Finding(i, f"{name}: link recovered: {loss:.0%} of its frames lost over the last "
+            elif recover[i]:
+                self._degraded[i] = False
+                findings.append(Finding(i, f"{name}: link recovered: {fraction:.0%} of its frames lost over the last "
                                            f"{policy.window_s:g} s"))
         return findings
 
@@ -245,25 +252,26 @@ class LinkQualityMonitor:
 
     def live_all(self) -> dict[str, float | None]:
         """Per vehicle name, its windowed loss fraction now (for the MQTT status)."""
-        return {name: track.loss for name, track in zip(self.names, self._tracks)}
+        return {name: self.live(i) for i, name in enumerate(self.names)}
 
     def live(self, vehicle: int) -> float | None:
         """The vehicle's loss fraction over the current window (None: not enough frames yet)."""
-        return self._tracks[vehicle].loss
+        loss = float(self._loss[vehicle])
+        return None if math.isnan(loss) else loss
 
     def summary(self) -> dict[str, Any]:
         """For run.json: per vehicle the whole flight's counts, the windowed loss now and at
         worst, the worst telemetry age, and the state of the policy."""
         vehicles = {}
-        for name, sequences, track in zip(self.names, self.sequences, self._tracks):
+        for i, (name, sequences) in enumerate(zip(self.names, self.sequences)):
             vehicles[name] = {
                 **sequences.as_dict(),
-                "window_loss_fraction": track.loss,
-                "worst_window_loss_fraction": track.worst_loss,
-                "worst_telemetry_age_s": track.worst_age_s,
-                "degraded": track.degraded,
-                "warnings": track.warnings,
-                "landed_by_policy": track.landed,
+                "window_loss_fraction": self.live(i),
+                "worst_window_loss_fraction": float(self._worst_loss[i]),
+                "worst_telemetry_age_s": float(self._worst_age_s[i]),
+                "degraded": bool(self._degraded[i]),
+                "warnings": int(self._warnings[i]),
+                "landed_by_policy": bool(self._landed[i]),
             }
         return {"policy": {"warn_fraction": self.policy.warn_fraction, "land_fraction": self.policy.land_fraction,
                            "window_s": self.policy.window_s},
