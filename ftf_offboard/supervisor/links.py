@@ -30,12 +30,13 @@ from pymavlink.dialects.v20.common import MAVLINK_MSG_ID_SET_ATTITUDE_TARGET as 
 
 from ftf_offboard.config import VehicleConfig
 from ftf_offboard.errors import UsageError
+from ftf_offboard.mavlink.codec import FramePacker
 from ftf_offboard.mavlink.connection import ConnectionSpec
 from ftf_offboard.mavlink.tcp import TcpEndpoint
 from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
 from ftf_offboard.supervisor.autopilot import MAV_CMD_SET_MESSAGE_INTERVAL, CommandLong
 from ftf_offboard.supervisor.link_quality import VehicleSequences
-from ftf_offboard.supervisor.logs import TlogWriter
+from ftf_offboard.supervisor.logs import TlogWriter, tlog_stamp
 from ftf_offboard.supervisor.serial_link import SerialEndpoint
 from ftf_offboard.supervisor.state import RAW_MESSAGE_IDS, FleetState
 
@@ -45,6 +46,7 @@ SUPERVISOR_COMPONENT_ID = 191
 """MAV_COMP_ID_ONBOARD_COMPUTER: an offboard computer commanding the autopilot."""
 
 _SECONDS_TO_MS = 1000.0
+_ATTITUDE_TARGET_PACKER = FramePacker(MSG_SET_ATTITUDE_TARGET)
 _MSG_HEARTBEAT = 0
 
 
@@ -241,15 +243,29 @@ class Links:
     def send_attitude_target(self, vehicle: int, time_s: float, type_mask: int,
                              quaternion: Sequence[float], thrust: float) -> None:
         """SET_ATTITUDE_TARGET to the vehicle's autopilot component."""
-        route = self._routes[vehicle]
-        if route.address is None:
-            return
-        w, x, y, z = quaternion
-        # SET_ATTITUDE_TARGET's payload in wire order: time, q[4], body rates (unused: the
-        # type mask ignores them), thrust, target system and component, type mask.
-        self._send_frame(vehicle, route.endpoint.pack_wire_values(MSG_SET_ATTITUDE_TARGET, (
-            int(time_s * _SECONDS_TO_MS) & 0xFFFFFFFF, w, x, y, z, 0.0, 0.0, 0.0, thrust,
-            route.system_id, route.component_id, type_mask)))
+        self.send_attitude_targets((vehicle,), time_s, (type_mask,), (quaternion,), (thrust,))
+
+    def send_attitude_targets(self, vehicles: Sequence[int], time_s: float, type_masks: Sequence[int],
+                              quaternions: Sequence[Sequence[float]], thrusts: Sequence[float]) -> None:
+        """SET_ATTITUDE_TARGET to each of ``vehicles`` (one tick's setpoints, body rates ignored
+        by the type mask): packed by one prepared packer (no layout look-up, no message object),
+        one timestamp for their ``.tlog`` records. Byte-identical to pymavlink (tested)."""
+        time_ms = int(time_s * _SECONDS_TO_MS) & 0xFFFFFFFF
+        stamp = tlog_stamp()
+        for vehicle, type_mask, (w, x, y, z), thrust in zip(vehicles, type_masks, quaternions, thrusts):
+            route = self._routes[vehicle]
+            address = route.address
+            if address is None:
+                continue
+            endpoint = route.endpoint
+            # SET_ATTITUDE_TARGET's payload in wire order: time, q[4], body rates, thrust, target
+            # system and component, type mask.
+            values = (time_ms, w, x, y, z, 0.0, 0.0, 0.0, thrust, route.system_id, route.component_id, type_mask)
+            frame = (endpoint.pack_fast(_ATTITUDE_TARGET_PACKER, values) if isinstance(endpoint, MavlinkEndpoint)
+                     else endpoint.pack_wire_values(MSG_SET_ATTITUDE_TARGET, values))
+            endpoint.send_frame(frame, address)
+            if route.tlog is not None:
+                route.tlog.write(frame, stamp)
 
     def send_command(self, vehicle: int, command: CommandLong, confirmation: int = 0) -> None:
         """COMMAND_LONG to the vehicle's autopilot component."""

@@ -65,6 +65,11 @@ class _Flusher:
             self._last = now
 
 
+def tlog_stamp() -> bytes:
+    """A ``.tlog`` record's timestamp for now: wall time in µs, big-endian uint64."""
+    return _TLOG_TIMESTAMP.pack(int(time.time() * 1e6))
+
+
 class TlogWriter:
     """One vehicle's ``.tlog``: timestamped raw MAVLink frames, both directions."""
 
@@ -73,9 +78,10 @@ class TlogWriter:
         self._file = path.open("xb")
         self._flusher = _Flusher(self._file)
 
-    def write(self, frame: bytes) -> None:
-        """Append ``frame`` stamped with the current wall time."""
-        self._file.write(_TLOG_TIMESTAMP.pack(int(time.time() * 1e6)) + frame)
+    def write(self, frame: bytes, stamp: bytes | None = None) -> None:
+        """Append ``frame`` stamped with the current wall time, or with ``stamp`` (from
+        :func:`tlog_stamp`: one clock read for a tick's many frames)."""
+        self._file.write((stamp or tlog_stamp()) + frame)
         self._flusher.maybe_flush()
 
     def close(self) -> None:
@@ -163,13 +169,17 @@ class RunLogs:
         self.directory = directory
         self.summary_path = directory / "run.json"
 
-    def write_summary(self, summary: dict[str, Any]) -> None:
-        """(Re)write ``run.json`` atomically."""
+    def write_summary(self, summary: dict[str, Any], final: bool = True) -> None:
+        """(Re)write ``run.json`` atomically. The final one is indented and synced to disk; a
+        checkpoint during the flight (``final=False``) is compact and left to the page cache
+        (it survives the process being killed): json's C encoder only runs without indent, and
+        at hundreds of vehicles the indented, synced write cost the tick tens of milliseconds."""
         partial = self.summary_path.with_suffix(".json.partial")
         with partial.open("w", encoding="utf-8") as handle:
-            handle.write(json.dumps(summary, indent=2, default=_jsonable) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
+            handle.write(json.dumps(summary, indent=2 if final else None, default=_jsonable) + "\n")
+            if final:
+                handle.flush()
+                os.fsync(handle.fileno())
         partial.replace(self.summary_path)
 
     def close(self) -> None:

@@ -33,6 +33,19 @@ def test_a_directory_holding_an_earlier_run_is_refused_and_left_intact(tmp_path:
     assert len(before["uav1.tlog"]) == 8 + 21
 
 
+def test_a_checkpoint_is_compact_and_the_final_summary_indented(tmp_path: Path) -> None:
+    logs = RunLogs(tmp_path / "run", ["uav1"])
+    summary = {"outcome": "in flight", "vehicles": {"uav1": {"role": "commanded"}}}
+    logs.write_summary(summary, final=False)
+    checkpoint = logs.summary_path.read_text()
+    assert checkpoint.count("\n") == 1 and json.loads(checkpoint) == summary
+    logs.write_summary(summary)
+    final = logs.summary_path.read_text()
+    assert final.count("\n") > 3 and json.loads(final) == summary
+    assert not logs.summary_path.with_suffix(".json.partial").exists()
+    logs.close()
+
+
 def test_an_empty_existing_directory_is_used(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     RunLogs(tmp_path / "empty", ["a"]).close()
