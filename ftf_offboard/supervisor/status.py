@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TextIO
 
@@ -75,8 +76,10 @@ class StatusDisplay:
         self._last_phase = ""
 
     def update(self, time_s: float, phase: str, formation_error_m: float | None,
-               vehicles: list[VehicleLine]) -> None:
-        """Show the current state (rate-limited)."""
+               vehicles: list[VehicleLine] | Callable[[], list[VehicleLine]]) -> None:
+        """Show the current state (rate-limited). ``vehicles`` may be a function giving the
+        lines, called only when they are drawn (a large fleet's lines cost more than the tick
+        that would throw them away)."""
         if not self.enabled:
             return
         phase_changed = phase != self._last_phase
@@ -86,7 +89,7 @@ class StatusDisplay:
             if not phase_changed and now - self._last_wall < REDRAW_INTERVAL_WALL_S:
                 return
             self._last_wall = now
-            lines = render_block(time_s, phase, formation_error_m, vehicles)
+            lines = render_block(time_s, phase, formation_error_m, vehicles() if callable(vehicles) else vehicles)
             up = f"\x1b[{self._drawn_lines}F" if self._drawn_lines else ""
             self.stream.write(up + "".join(f"\x1b[2K{line}\n" for line in lines))
             self._drawn_lines = len(lines)
@@ -94,7 +97,8 @@ class StatusDisplay:
             if not phase_changed and time_s - self._last_line_time < LINE_INTERVAL_S:
                 return
             self._last_line_time = time_s
-            self.stream.write(render_line(time_s, phase, formation_error_m, vehicles) + "\n")
+            self.stream.write(render_line(time_s, phase, formation_error_m,
+                                          vehicles() if callable(vehicles) else vehicles) + "\n")
         self.stream.flush()
 
     def message(self, text: str) -> None:

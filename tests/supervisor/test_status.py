@@ -52,3 +52,20 @@ def test_a_measured_link_loss_is_shown_and_a_clean_or_unmeasured_one_is_not() ->
     assert "uav2 OFFBOARD armed 0.02s |" in line and line.count("loss") == 1
     block = render_block(3.0, "formation", 0.04, vehicles)
     assert "loss  21%" in block[1] and "loss" in block[2] and "loss" not in block[3]
+
+
+def test_lines_given_as_a_function_are_built_only_when_drawn() -> None:
+    stream = io.StringIO()
+    display = StatusDisplay(stream)
+    built = []
+
+    def lines() -> list[VehicleLine]:
+        built.append(1)
+        return VEHICLES
+
+    for k in range(100):
+        display.update(k * 0.02, "formation", 0.01, lines)
+    assert len(built) == 1 and stream.getvalue().count("\n") == 1
+    assert "uav1 OFFBOARD armed" in stream.getvalue()
+    StatusDisplay(io.StringIO(), enabled=False).update(0.0, "formation", None, lines)
+    assert len(built) == 1
