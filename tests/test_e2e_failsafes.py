@@ -71,6 +71,11 @@ def test_sigint_mid_flight_lands_every_vehicle_and_leaves_complete_readable_logs
     with (run_dir / "controller.csv").open(newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert rows[-1]["phase"] in ("land", "done")
+    costs = summary["tick_cost_ms"]
+    formation_ticks = len({r["time_s"] for r in rows if r["phase"] == "formation"})
+    assert abs(costs["formation"]["ticks"] - formation_ticks) <= 1, (costs, formation_ticks)
+    assert costs["all"]["ticks"] == sum(c["ticks"] for phase, c in costs.items() if phase != "all")
+    assert 0 < costs["all"]["p50"] <= costs["all"]["p99"] <= costs["all"]["max"]
     for name in summary["vehicles"]:
         messages = tlog_messages(run_dir / f"{name}.tlog")
         heartbeats = [m for m in messages if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID]

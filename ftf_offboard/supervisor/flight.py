@@ -20,8 +20,11 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
 import signal
 import sys
+import time
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 from collections.abc import Callable
@@ -55,6 +58,8 @@ CLOCKS = ("wall", "vehicle")
 
 CONVERGENCE_THRESHOLDS_M = (5e-2, 1e-2)
 """Formation-error thresholds whose convergence times the summary reports, metres."""
+CHECKPOINT_INTERVAL_S = 1.0
+"""Least wall time between two run.json checkpoints for role changes alone, s."""
 STEADY_STATE_WINDOW_S = 5.0
 """The steady-state formation error is the mean over the last this many seconds, s."""
 
@@ -118,6 +123,32 @@ class _ErrorHistory:
         return result
 
 
+TICK_PERCENTILES = (("p50", 50), ("p99", 99), ("max", 100))
+"""The percentiles of tick cost ``run.json`` reports (``tick_cost_ms``)."""
+
+
+class TickCosts:
+    """Wall time each control tick took (sequencer, law, sends, logs: :meth:`Flight._tick`), by
+    the phase it started in: what a fleet's size costs the loop, in ``run.json``. Eight bytes
+    per tick (``array('d')``), 240 KB over a 10-minute flight at 50 Hz."""
+
+    def __init__(self) -> None:
+        self._seconds: dict[str, array[float]] = {}
+
+    def add(self, phase: str, seconds: float) -> None:
+        """Record one tick of ``phase`` that took ``seconds`` of wall time."""
+        self._seconds.setdefault(phase, array("d")).append(seconds)
+
+    def summary(self) -> dict[str, dict[str, float | int]]:
+        """Per phase and for all ticks: ``ticks``, ``p50``, ``p99`` and ``max``, milliseconds."""
+        groups: dict[str, Any] = dict(self._seconds)
+        if groups:
+            groups["all"] = np.concatenate([np.frombuffer(seconds) for seconds in self._seconds.values()])
+        return {phase: {"ticks": len(seconds),
+                        **{name: float(np.percentile(seconds, q)) * 1e3 for name, q in TICK_PERCENTILES}}
+                for phase, seconds in groups.items()}
+
+
 class Flight:
     """Fly ``config`` once, logging into ``run_dir``.
 
@@ -135,6 +166,7 @@ class Flight:
         self.clock_kind = clock_kind
         self.law: LawSource = law if law is not None else CentralizedLaw()
         self.names = list(config.names)
+        self._system_ids = [v.system_id for v in config.vehicles]
         self.status = StatusDisplay(status_stream, show_status)
         try:
             self.autopilots = [autopilot_named(v.autopilot) for v in config.vehicles]
@@ -166,6 +198,7 @@ class Flight:
         self._now_s = 0.0
         self._setpoints_replaced = np.zeros(len(vehicles), dtype=np.int64)
         self._checkpointed: tuple[object, ...] = ()
+        self._checkpoint_wall_s = -math.inf
         self._checkpoint_failed = False
         self.link_quality: LinkQualityMonitor | None = None
         self._yaw_command: np.ndarray | None = None
@@ -176,6 +209,7 @@ class Flight:
         the settle) the largest error is reported as ``stopping``; the formation's figures
         (convergence, steady state) run to the mission's end, the settle at rest excluded."""
         self._stopping_error_m: float | None = None
+        self._tick_costs = TickCosts()
 
     async def run(self) -> FlightResult:
         """Fly, land, close the logs; always returns (errors become a failed result)."""
@@ -243,7 +277,10 @@ class Flight:
             await self.law.before_tick(now, state, sequencer, OwnMotion(
                 state.velocities_enu() + self.velocity_bias.bias, self.compensator.achieved_acceleration()))
             try:
+                started = time.perf_counter()
+                phase = sequencer.phase
                 self._tick(now, state, links, sequencer)
+                self._tick_costs.add(phase.value, time.perf_counter() - started)
             except Exception as error:  # noqa: BLE001 - land first, then report it
                 if internal_error is not None:
                     raise
@@ -269,23 +306,32 @@ class Flight:
                                  setpoints.mu_limited, self.compensator.disturbance_capped(plan.vehicles))
         if setpoints is not None:
             setpoints = self._guard(now, plan, setpoints, sequencer)
-            quaternions, thrusts = setpoints.quaternion_ned.tolist(), setpoints.thrust.tolist()
-            for vehicle, quaternion, thrust_normalized in zip(plan.vehicles.tolist(), quaternions, thrusts):
-                type_mask, thrust = state.autopilots[vehicle].attitude_target_thrust(thrust_normalized)
-                links.send_attitude_target(vehicle, now, type_mask, quaternion, thrust)
+            vehicles = plan.vehicles.tolist()
+            autopilots = state.autopilots
+            masks_thrusts = [autopilots[vehicle].attitude_target_thrust(thrust)
+                             for vehicle, thrust in zip(vehicles, setpoints.thrust.tolist())]
+            links.send_attitude_targets(vehicles, now, [mask for mask, _ in masks_thrusts],
+                                        setpoints.quaternion_ned.tolist(), [thrust for _, thrust in masks_thrusts])
         self._record(now, plan, setpoints, state, sequencer)
         self._checkpoint(sequencer, state, links)
 
     def _checkpoint(self, sequencer: Sequencer, state: FleetState, links: Links) -> None:
         """Rewrite run.json when the phase or a vehicle's role changed, so a supervisor that is
-        killed or hangs still leaves its outcome so far. A log that cannot be written is
+        killed or hangs still leaves its outcome so far: at once for a new phase, at most every
+        :data:`CHECKPOINT_INTERVAL_S` for roles alone (a large fleet landing changes a role
+        every few ticks, and each rewrite costs a tick). A log that cannot be written is
         reported once and never stops the flight."""
-        key = (len(sequencer.record.phases), tuple(t.role for t in sequencer.tracks))
+        phases = len(sequencer.record.phases)
+        key = (phases, tuple(t.role for t in sequencer.tracks))
         if key == self._checkpointed:
             return
+        wall_s = time.monotonic()
+        if (phases,) == self._checkpointed[:1] and wall_s - self._checkpoint_wall_s < CHECKPOINT_INTERVAL_S:
+            return
         self._checkpointed = key
+        self._checkpoint_wall_s = wall_s
         try:
-            self.logs.write_summary(self._summary(sequencer, state, links, final=False))
+            self.logs.write_summary(self._summary(sequencer, state, links, final=False), final=False)
         except OSError as error:
             if not self._checkpoint_failed:
                 self._checkpoint_failed = True
@@ -392,20 +438,21 @@ class Flight:
             leader = plan.leader[0] + (plan.formation.leader_shift if plan.formation is not None else 0.0)
         numbers = np.column_stack([positions, state.velocities_enu(), state.euler_enu(), state.rates_flu(), control,
                                    np.broadcast_to(leader, (n, 3))])
-        identities: list[tuple[str, int, str]] = []
-        statuses: list[tuple[str, int, float]] = []
-        lines: list[VehicleLine] = []
-        logged: list[int] = []
-        for i, track in enumerate(sequencer.tracks):
-            mode = state.modes[i]
-            label = mode.label if mode is not None else "-"
-            armed = bool(mode is not None and mode.armed)
-            lines.append(VehicleLine(self.names[i], track.role.value, label, armed, float(ages[i]), float(positions[i, 2]),
-                                     self.link_quality.live(i) if self.link_quality is not None else None))
-            if track.role is not Role.WAITING:
-                logged.append(i)
-                identities.append((self.names[i], self.config.vehicles[i].system_id, track.role.value))
-                statuses.append((label, int(armed), float(ages[i])))
+        tracks = sequencer.tracks
+        logged = [i for i, track in enumerate(tracks) if track.role is not Role.WAITING]
+        modes = state.modes
+        ages_list = ages.tolist()
+        identities = [(self.names[i], self._system_ids[i], tracks[i].role.value) for i in logged]
+        statuses = [("-", 0, ages_list[i]) if (mode := modes[i]) is None else (mode.label, int(mode.armed), ages_list[i])
+                    for i in logged]
+
+        def lines() -> list[VehicleLine]:
+            altitudes = positions[:, 2].tolist()
+            return [VehicleLine(self.names[i], track.role.value, mode.label if (mode := modes[i]) is not None else "-",
+                                bool(mode is not None and mode.armed), ages_list[i], altitudes[i],
+                                self.link_quality.live(i) if self.link_quality is not None else None)
+                    for i, track in enumerate(tracks)]
+
         self.logs.csv.write_tick(now, phase, identities, numbers[logged], statuses)
         error_max = None
         if sequencer.phase is Phase.FORMATION and setpoints is not None and plan.formation is not None:
@@ -442,6 +489,7 @@ class Flight:
             summary["mqtt"] = self._bus.counters()
         record = sequencer.record
         rejected = state.rejected_counts()
+        parameters = sequencer.parameters.values()
         for i, (vehicle, track) in enumerate(zip(config.vehicles, sequencer.tracks)):
             mode = state.modes[i]
             summary["vehicles"][vehicle.name] = {
@@ -453,7 +501,7 @@ class Flight:
                 "origin_enu_m": state.origin_enu[i].tolist(),
                 "telemetry_rejected": rejected[i],
                 "setpoints_replaced": int(self._setpoints_replaced[i]),
-                "parameters": sequencer.parameters.values()[i],
+                "parameters": parameters[i],
             }
         summary.update({
             "outcome": (record.outcome or sequencer.stop_reason or "stopped") if final
@@ -484,6 +532,7 @@ class Flight:
                                                           self.compensator.disturbance_estimate().tolist())),
             },
         })
+        summary["tick_cost_ms"] = self._tick_costs.summary()
         summary.update(self.law.summary())
         return summary
 
