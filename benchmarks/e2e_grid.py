@@ -1,12 +1,16 @@
-"""End to end in lockstep: an n-vehicle grid formation (ring graph, one pin, one shared port)
+"""End to end in lockstep: an n-vehicle grid formation (ring graph, one pin, one port per 200 vehicles)
 flown by ``ftf-offboard fly --clock vehicle`` on ``ftf-offboard sim --lockstep``, timed.
 
-Two processes on one machine, as a CI job would run them: the simulator (``--single-target-port``:
-every vehicle sends to the supervisor's one ``udpin`` port, as PX4 instances beyond 10 do) and
+Two processes on one machine, as a CI job would run them: the simulator (``--vehicles-per-target-port 200``:
+the vehicles send to the supervisor's ``udpin`` ports by 200, as PX4 instances beyond 10 share one) and
 the supervisor. Real-time factor = vehicle seconds flown (the last ``time_s`` of
 ``controller.csv``, from arming to landed) / wall seconds of the ``fly`` process. The baseline,
 measured in the same process, is one pymavlink decode of a LOCAL_POSITION_NED frame (as in
 ``benchmarks/supervisor.py``): the table prints the wall time in those units too.
+
+The leader holds over the grid's centre, so each vehicle climbs to and holds the slot above its start:
+the cost of flying the fleet, not of a manoeuvre (slots far from the starts had pairs pass closer
+than the 1 m separation limit, which landed the flight early).
 
 Run: ``PYTHONPATH=. python3 benchmarks/e2e_grid.py [--count 100] [--columns 10] [--duration 20]``.
 """
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import os
 import resource
@@ -22,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -44,10 +50,16 @@ def baseline_decode_s(repeats: int = 20000) -> float:
     return (time.perf_counter() - start) / repeats
 
 
+VEHICLES_PER_PORT = 200
+"""Vehicles sharing one supervisor port (system ids are one byte): the simulator's
+``--vehicles-per-target-port``."""
+
+
 def write_config(directory: Path, port: int, count: int, columns: int, duration_s: float, inner_loop: str) -> Path:
-    """The grid's flight config: every vehicle on ``udpin://127.0.0.1:port``, told apart by system id."""
-    vehicles = "\n".join(f'[[vehicles]]\nname = "v{i + 1}"\nurl = "udpin://127.0.0.1:{port}"\nsystem_id = {i + 1}\n'
-                         for i in range(count))
+    """The grid's flight config: vehicle i on ``udpin://127.0.0.1:port + i // VEHICLES_PER_PORT``,
+    told apart by system id ``i % VEHICLES_PER_PORT + 1``."""
+    vehicles = "\n".join(f'[[vehicles]]\nname = "v{i + 1}"\nurl = "udpin://127.0.0.1:{port + i // VEHICLES_PER_PORT}"\n'
+                         f'system_id = {i % VEHICLES_PER_PORT + 1}\n' for i in range(count))
     gains = ('kp = 2.0\nkd = 2.0\n\n[control.inner_loop]\npreset = "px4"\n' if inner_loop == "px4"
              else 'kp = 3.5\nkd = 4.5\n\n[control.inner_loop]\npreset = "ideal"\n')
     extent = SPACING_M * max(columns, math.ceil(count / columns)) + 20.0
@@ -73,7 +85,7 @@ pins = {{ v1 = 1.0 }}
 
 [leader]
 kind = "hold"
-position = [0.0, 0.0, 3.0]
+position = [{SPACING_M * (columns - 1) / 2}, {SPACING_M * (math.ceil(count / columns) - 1) / 2}, 3.0]
 
 [control]
 scheme = "fixed_time"
@@ -106,18 +118,36 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> tuple[float, float, float, float, int]:
-    """(vehicle seconds flown, wall seconds of ``fly``, CPU seconds of the simulator and of
-    ``fly`` meanwhile, fly's exit code)."""
+@dataclass
+class GridFlight:
+    """What one grid flight measured."""
+
+    flown_s: float
+    """Vehicle seconds flown (``controller.csv``, arming to landed)."""
+    wall_s: float
+    """Wall seconds of the ``fly`` process."""
+    sim_cpu_s: float
+    """CPU seconds of the simulator meanwhile."""
+    fly_cpu_s: float
+    """CPU seconds of ``fly`` (start-up included)."""
+    exit_code: int
+    tick_cost_ms: dict[str, dict[str, float]]
+    """``run.json``'s per-phase tick costs."""
+
+
+def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> GridFlight:
+    """Fly the grid once: the simulator in lockstep, ``fly --clock vehicle`` against it."""
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     with tempfile.TemporaryDirectory(prefix="ftf-e2e-grid-") as tmp:
         directory = Path(tmp)
-        port = free_udp_port_block(1)
-        bind = free_udp_port_block(count, avoid=[port])
+        ports = math.ceil(count / VEHICLES_PER_PORT)
+        port = free_udp_port_block(ports)
+        bind = free_udp_port_block(count, avoid=list(range(port, port + ports)))
         config = write_config(directory, port, count, columns, duration_s, inner_loop)
         sim = subprocess.Popen(
             [sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", str(count), "--target-base-port", str(port),
-             "--single-target-port", "--bind-base-port", str(bind), "--lockstep", "--speed", "4", "--pack-datagrams",
+             "--vehicles-per-target-port", str(VEHICLES_PER_PORT), "--gcs-port", "0", "--bind-base-port", str(bind),
+             "--lockstep", "--speed", "4", "--pack-datagrams",
              f"--initial-positions={initial_positions(count, columns)}", "--inner-loop", inner_loop],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:
@@ -143,7 +173,8 @@ def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> tuple[f
         with (run_dir / "controller.csv").open() as handle:
             times = [float(row["time_s"]) for row in csv.DictReader(handle)]
         flown_s = max(times) - min(times) if times else 0.0
-    return flown_s, wall_s, sim_cpu, fly_cpu_s, flight.returncode
+        tick_cost = json.loads((run_dir / "run.json").read_text()).get("tick_cost_ms", {})
+    return GridFlight(flown_s, wall_s, sim_cpu, fly_cpu_s, flight.returncode, tick_cost)
 
 
 def main() -> None:
@@ -154,8 +185,11 @@ def main() -> None:
     parser.add_argument("--inner-loop", choices=("px4", "paper"), default="px4")
     args = parser.parse_args()
     baseline = baseline_decode_s()
-    print(f"baseline: one pymavlink decode of LOCAL_POSITION_NED = {baseline * 1e6:.2f} µs")
-    flown_s, wall_s, sim_cpu_s, fly_cpu_s, code = fly(args.count, args.columns, args.duration, args.inner_loop)
+    print(f"baseline: one pymavlink decode of LOCAL_POSITION_NED = {baseline * 1e6:.2f} µs; "
+          f"load average {os.getloadavg()[0]:.2f}")
+    result = fly(args.count, args.columns, args.duration, args.inner_loop)
+    flown_s, wall_s, sim_cpu_s, fly_cpu_s, code = (result.flown_s, result.wall_s, result.sim_cpu_s, result.fly_cpu_s,
+                                                  result.exit_code)
     print(f"{'vehicles':>8} {'inner loop':>10} {'vehicle s (csv)':>16} {'wall s':>8} {'real-time factor':>17} "
           f"{'sim CPU s':>10} {'fly CPU s':>10} {'wall per vehicle s (× baseline)':>32} {'fly exit':>8}")
     print(f"{args.count:>8} {args.inner_loop:>10} {flown_s:>16.1f} {wall_s:>8.1f} {flown_s / wall_s:>17.2f} "
