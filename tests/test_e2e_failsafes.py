@@ -76,6 +76,7 @@ def test_sigint_mid_flight_lands_every_vehicle_and_leaves_complete_readable_logs
     assert abs(costs["formation"]["ticks"] - formation_ticks) <= 1, (costs, formation_ticks)
     assert costs["all"]["ticks"] == sum(c["ticks"] for phase, c in costs.items() if phase != "all")
     assert 0 < costs["all"]["p50"] <= costs["all"]["p99"] <= costs["all"]["max"]
+    assert 0 < costs["all"]["cpu_p50"] <= costs["all"]["cpu_p99"] <= costs["all"]["cpu_max"]
     for name in summary["vehicles"]:
         messages = tlog_messages(run_dir / f"{name}.tlog")
         heartbeats = [m for m in messages if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID]

@@ -128,25 +128,32 @@ TICK_PERCENTILES = (("p50", 50), ("p99", 99), ("max", 100))
 
 
 class TickCosts:
-    """Wall time each control tick took (sequencer, law, sends, logs: :meth:`Flight._tick`), by
-    the phase it started in: what a fleet's size costs the loop, in ``run.json``. Eight bytes
-    per tick (``array('d')``), 240 KB over a 10-minute flight at 50 Hz."""
+    """What each control tick took (sequencer, law, sends, logs: :meth:`Flight._tick`), by the
+    phase it started in: wall time, and the thread's CPU time, which a loaded machine's
+    preemption does not inflate. What a fleet's size costs the loop, in ``run.json``. Sixteen
+    bytes per tick (two ``array('d')``), 480 KB over a 10-minute flight at 50 Hz."""
 
     def __init__(self) -> None:
-        self._seconds: dict[str, array[float]] = {}
+        self._wall_s: dict[str, array[float]] = {}
+        self._cpu_s: dict[str, array[float]] = {}
 
-    def add(self, phase: str, seconds: float) -> None:
-        """Record one tick of ``phase`` that took ``seconds`` of wall time."""
-        self._seconds.setdefault(phase, array("d")).append(seconds)
+    def add(self, phase: str, wall_s: float, cpu_s: float) -> None:
+        """Record one tick of ``phase`` that took ``wall_s`` of wall and ``cpu_s`` of CPU time."""
+        self._wall_s.setdefault(phase, array("d")).append(wall_s)
+        self._cpu_s.setdefault(phase, array("d")).append(cpu_s)
 
     def summary(self) -> dict[str, dict[str, float | int]]:
-        """Per phase and for all ticks: ``ticks``, ``p50``, ``p99`` and ``max``, milliseconds."""
-        groups: dict[str, Any] = dict(self._seconds)
-        if groups:
-            groups["all"] = np.concatenate([np.frombuffer(seconds) for seconds in self._seconds.values()])
-        return {phase: {"ticks": len(seconds),
-                        **{name: float(np.percentile(seconds, q)) * 1e3 for name, q in TICK_PERCENTILES}}
-                for phase, seconds in groups.items()}
+        """Per phase and for ``all`` ticks: ``ticks``, wall ``p50``, ``p99``, ``max`` and CPU
+        ``cpu_p50``, ``cpu_p99``, ``cpu_max``, milliseconds."""
+        result = {}
+        phases = [*self._wall_s, "all"] if self._wall_s else []
+        for phase in phases:
+            wall, cpu = ((np.concatenate([np.frombuffer(seconds) for seconds in groups.values()]) if phase == "all"
+                          else np.frombuffer(groups[phase])) for groups in (self._wall_s, self._cpu_s))
+            result[phase] = {"ticks": len(wall),
+                             **{name: float(np.percentile(wall, q)) * 1e3 for name, q in TICK_PERCENTILES},
+                             **{f"cpu_{name}": float(np.percentile(cpu, q)) * 1e3 for name, q in TICK_PERCENTILES}}
+        return result
 
 
 class Flight:
@@ -277,10 +284,10 @@ class Flight:
             await self.law.before_tick(now, state, sequencer, OwnMotion(
                 state.velocities_enu() + self.velocity_bias.bias, self.compensator.achieved_acceleration()))
             try:
-                started = time.perf_counter()
+                started_s, started_cpu_s = time.perf_counter(), time.thread_time()
                 phase = sequencer.phase
                 self._tick(now, state, links, sequencer)
-                self._tick_costs.add(phase.value, time.perf_counter() - started)
+                self._tick_costs.add(phase.value, time.perf_counter() - started_s, time.thread_time() - started_cpu_s)
             except Exception as error:  # noqa: BLE001 - land first, then report it
                 if internal_error is not None:
                     raise
