@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,6 +134,9 @@ class GridFlight:
     exit_code: int
     tick_cost_ms: dict[str, dict[str, float]]
     """``run.json``'s per-phase tick costs."""
+    outcome: str
+    """``run.json``'s outcome; when ``fly`` did not exit 0, also its vehicles' final roles and
+    its first events other than phases and disarms."""
 
 
 def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> GridFlight:
@@ -173,8 +177,13 @@ def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> GridFli
         with (run_dir / "controller.csv").open() as handle:
             times = [float(row["time_s"]) for row in csv.DictReader(handle)]
         flown_s = max(times) - min(times) if times else 0.0
-        tick_cost = json.loads((run_dir / "run.json").read_text()).get("tick_cost_ms", {})
-    return GridFlight(flown_s, wall_s, sim_cpu, fly_cpu_s, flight.returncode, tick_cost)
+        summary = json.loads((run_dir / "run.json").read_text())
+        outcome = str(summary.get("outcome"))
+        if flight.returncode != 0:
+            roles = Counter(f"{v.get('role')} ({v.get('reason')})" for v in summary.get("vehicles", {}).values())
+            unusual = [e for e in summary.get("events", []) if " phase " not in e and "disarmed" not in e]
+            outcome += f"; final roles {dict(roles)}; first events: {' | '.join(unusual[:3])}"
+    return GridFlight(flown_s, wall_s, sim_cpu, fly_cpu_s, flight.returncode, summary.get("tick_cost_ms", {}), outcome)
 
 
 def main() -> None:
@@ -194,6 +203,7 @@ def main() -> None:
           f"{'sim CPU s':>10} {'fly CPU s':>10} {'wall per vehicle s (× baseline)':>32} {'fly exit':>8}")
     print(f"{args.count:>8} {args.inner_loop:>10} {flown_s:>16.1f} {wall_s:>8.1f} {flown_s / wall_s:>17.2f} "
           f"{sim_cpu_s:>10.1f} {fly_cpu_s:>10.1f} {wall_s / flown_s / baseline:>32.0f} {code:>8}")
+    print(f"outcome: {result.outcome}; load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -49,6 +49,8 @@ def main() -> None:
     for n in args.sizes:
         result = fly(n, math.ceil(math.sqrt(n)), args.duration, "px4")
         periods = result.flown_s * RATE_HZ
+        if result.exit_code != 0:
+            print(f"{n:>5} | fly exit {result.exit_code}: {result.outcome}")
         for phase in PHASES:
             cost = result.tick_cost_ms.get(phase)
             if cost is None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import gc
 import math
 import signal
 import sys
@@ -239,9 +240,12 @@ class Flight:
                                        self.link_quality.live_all() if self.link_quality else None),
                 lambda command: apply_command(command, flying, self.names),
             ) as self._bus:
+                gc.collect()
+                gc.freeze()  # start-up's objects (numba, numpy, config, routes) out of the collector's scans
                 await self._loop(clock, state, links, sequencer)
             interrupted = self._interrupts > 0
         finally:
+            gc.unfreeze()
             self._remove_signals()
             if links is not None:
                 links.close()
