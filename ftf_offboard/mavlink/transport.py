@@ -55,6 +55,11 @@ MAX_DATAGRAM_BYTES = 1400
 """Largest datagram :meth:`MavlinkEndpoint.send_frames` builds from several frames (below an
 Ethernet MTU, as PX4 fills its network buffer)."""
 
+RECEIVE_BUFFER_BYTES = 4 << 20
+"""SO_RCVBUF asked for each socket, bytes (the kernel caps it at ``net.core.rmem_max``): a
+supervisor port shared by 200 vehicles gets a period's telemetry in one burst, and a tick or a
+preemption of a few periods must not overflow it (1 MiB dropped ~5 % of a 100-vehicle grid's
+datagrams on a loaded machine)."""
 _PEER_LIMIT = 64
 """Most peers one endpoint remembers; the oldest is forgotten first (bounds memory under spoofing)."""
 
@@ -167,7 +172,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         bind = local if local is not None else ("0.0.0.0", 0)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
             sock.bind(bind)
         except OSError as error:
             sock.close()

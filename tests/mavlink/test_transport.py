@@ -176,3 +176,21 @@ def test_a_handler_that_raises_is_counted_and_the_link_keeps_delivering(udp_port
         client.close(), server.close()
 
     asyncio.run(scenario())
+
+
+def test_the_receive_buffer_holds_a_shared_ports_burst() -> None:
+    """SO_RCVBUF is at least 4 MiB, or the kernel's cap (Linux reports twice what it grants):
+    1 MiB dropped ~5 % of a 100-vehicle grid's datagrams on a loaded machine."""
+    import socket
+    from pathlib import Path
+
+    async def granted() -> int:
+        endpoint = await MavlinkEndpoint.open(source_system=245, source_component=190,
+                                              on_message=lambda message, addr: None, local=("127.0.0.1", 0))
+        try:
+            return endpoint._transport.get_extra_info("socket").getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        finally:
+            endpoint.close()
+
+    cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    assert asyncio.run(granted()) >= 2 * min(4 << 20, cap)
