@@ -59,7 +59,8 @@ RECEIVE_BUFFER_BYTES = 4 << 20
 """SO_RCVBUF asked for each socket, bytes (the kernel caps it at ``net.core.rmem_max``): a
 supervisor port shared by 200 vehicles gets a period's telemetry in one burst, and a tick or a
 preemption of a few periods must not overflow it (1 MiB dropped ~5 % of a 100-vehicle grid's
-datagrams on a loaded machine)."""
+datagrams on a loaded machine, 4 MiB 0–4 %: it rides out bursts, not a receive path that falls
+behind)."""
 _PEER_LIMIT = 64
 """Most peers one endpoint remembers; the oldest is forgotten first (bounds memory under spoofing)."""
 
