@@ -20,7 +20,7 @@ import numpy as np
 
 from ftf_offboard.bus.bridge_address import BrokerAddress, parse_broker_url
 from ftf_offboard.bus.topics import Topics
-from ftf_offboard.config_fields import NON_NEGATIVE, POSITIVE, UNIT_OPEN, Range, Table
+from ftf_offboard.config_fields import POSITIVE, UNIT_OPEN, Range, Table
 from ftf_offboard.errors import UsageError
 from ftf_offboard.formation import SHAPES, followers_without_leader_path, graph_from_edges, shape_offsets
 from ftf_offboard.frames import GeodeticOrigin

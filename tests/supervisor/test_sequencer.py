@@ -24,7 +24,7 @@ from ftf_offboard.ports import LOOPBACK, free_udp_port_block
 from ftf_offboard.supervisor.autopilot import Px4Autopilot
 from ftf_offboard.supervisor.clock import VehicleClock
 from ftf_offboard.supervisor.links import Links
-from ftf_offboard.supervisor.sequencer import Phase, Role, Sequencer
+from ftf_offboard.supervisor.sequencer import Phase, Sequencer
 from ftf_offboard.supervisor.state import FleetState
 
 T0_MS = 10_000
