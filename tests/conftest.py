@@ -24,21 +24,16 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 @pytest.fixture(scope="session", autouse=True)
 def compiled_sim_kernel() -> None:
     """Compile the simulator's physics kernel and position loop once before any test (numba
-    caches them on disk): on a fresh checkout the first compile takes seconds, which would
-    otherwise land inside the first test that starts a simulator (and its start-up timeouts);
-    later processes load them."""
+    caches them on disk; a fleet compiles or loads both when it is built): on a fresh checkout
+    the first compile takes seconds, which would otherwise land inside the first test that
+    starts a simulator (and its start-up timeouts); later processes load them."""
     import numpy as np
 
-    from ftf_offboard.model import QuadrotorParams
     from ftf_offboard.sim.clock import SimClock
-    from ftf_offboard.sim.firmware import PositionGains, Setpoints, position_control
     from ftf_offboard.sim.fleet import Fleet
 
-    fleet = Fleet(np.zeros((1, 3)), [1], {}, SimClock(1000, 1.0))
-    setpoints = Setpoints(1)
-    setpoints.set_position(0, (0.0, 0.0, 1.0))
-    position_control(fleet.dynamics.state, np.arange(1), setpoints, PositionGains(), QuadrotorParams(),
-                     compiled=fleet.compiled)
+    Fleet(np.zeros((1, 3)), [1], {}, SimClock(1000, 1.0))
+
 
 REAL_AUTOPILOT_MARKERS = ("real_px4", "real_ardupilot")
 """Markers of the tests that fly the real autopilots of ../shared: their instance numbers and

@@ -174,6 +174,18 @@ class Fleet:
             self._refresh_disturbance(i)
         if self.compiled and inner_loop == INNER_LOOP_PX4:
             px4_kernel.advance_px4(self, 0)  # compiled (or loaded from numba's cache) now, before any socket opens
+        if self.compiled:
+            self._load_position_loop()
+
+    def _load_position_loop(self) -> None:
+        """Compile (or load from numba's cache) the position loop's kernels now, before any
+        socket opens: loaded at a vehicle's first position-controlled step instead (an
+        ArduPilot personality's first LAND, mid-flight), they stalled the simulator ≈ 0.5 s,
+        long enough for a supervisor to declare its vehicles lost. The result is discarded."""
+        probe = Setpoints(1)
+        probe.set_position(0, self.dynamics.state.positions[0].tolist())
+        position_control(self.dynamics.state, np.arange(1), probe, self._position_groups[0][0], self.model,
+                         compiled=True)
 
     @property
     def n(self) -> int:

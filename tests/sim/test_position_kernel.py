@@ -4,6 +4,10 @@ the speed clip, the climb and descent limits and the tilt limit."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -45,3 +49,24 @@ def test_compiled_position_loop_is_the_numpy_loop(seed: int) -> None:
     # The random setpoints reach every limit somewhere, so the comparison covers the clips.
     assert (np.abs(reference_attitude[:, :2]).max(axis=1) > 0.49).any()
     assert np.isfinite(attitude).all() and np.isfinite(thrust).all()
+
+
+@pytest.mark.parametrize("inner_loop", ["px4", "ardupilot", "paper"])
+def test_a_fleet_has_its_position_loop_compiled_before_it_flies(inner_loop: str) -> None:
+    """In a fresh process, building a fleet compiles (or loads) the position loop's kernels: left
+    to a vehicle's first position-controlled step (an ArduPilot personality's first LAND,
+    mid-flight), loading them stalled the simulator about 0.5 s and its vehicles were lost."""
+    probe = (
+        "import numpy as np\n"
+        "from ftf_offboard.laws import compiled\n"
+        "from ftf_offboard.sim.clock import SimClock\n"
+        "from ftf_offboard.sim.fleet import Fleet\n"
+        "from ftf_offboard.sim import position_kernel\n"
+        f"Fleet(np.zeros((2, 3)), [1, 2], {{}}, SimClock(1000, 1.0), inner_loop={inner_loop!r})\n"
+        "kernels = (position_kernel.acceleration_demand_into, compiled.limit_into, compiled.thrust_attitude_into)\n"
+        "print(all(kernel.signatures for kernel in kernels))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "True"
