@@ -46,6 +46,47 @@ def write_config(directory: Path, target_base_port: int, *, duration_s: float, l
     return path
 
 
+MIRRORED_GRID_STARTS = ((-1.5, -1.5, 0.0), (1.5, -1.5, 0.0), (-1.5, 1.5, 0.0), (1.5, 1.5, 0.0))
+"""v0 and v1 start south, v2 and v3 north of the 2-column grid of :func:`write_mirrored_grid_config`,
+whose first row (v0, v1) is the north one: the file's order would send them across each other."""
+MIRRORED_GRID_SPACING_M = 3.0
+
+
+def write_mirrored_grid_config(directory: Path, base_port: int, *, autopilot: str = "px4", mission: str = "",
+                               formation: str = "", tables: str = "") -> Path:
+    """Four vehicles v0..v3 on udpin 127.0.0.1:base_port + i in a 2-column grid, ring graph, the
+    leader holding at 2 m, a 1 m minimum separation; ``mission``, ``formation`` (lines) and
+    ``tables`` (whole tables) are added to the file as given."""
+    vehicles = "".join(f'[[vehicles]]\nname = "v{i}"\nurl = "udpin://127.0.0.1:{base_port + i}"\nsystem_id = {i + 1}\n'
+                       f'autopilot = "{autopilot}"\n\n' for i in range(4))
+    path = directory / "mirrored.toml"
+    path.write_text(f"""[mission]
+takeoff_altitude_m = 1.5
+{mission}
+[origin]
+lat_deg = 47.397742
+lon_deg = 8.545594
+alt_m = 488.0
+
+{vehicles}[formation]
+shape = "grid"
+spacing_m = {MIRRORED_GRID_SPACING_M}
+columns = 2
+{formation}
+[formation.graph]
+topology = "ring"
+pins = {{ v0 = 1.0, v3 = 1.0 }}
+
+[leader]
+kind = "hold"
+position = [0.0, 0.0, 2.0]
+
+{tables}[safety]
+min_separation_m = 1.0
+""")
+    return path
+
+
 def start_simulator(children: Any, target_base_port: int, bind_base_port: int, *, one_port: bool = False,
                     signing_key: str | None = None, params: tuple[str, ...] = ()) -> Any:
     """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz (and 4× real time while

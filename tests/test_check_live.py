@@ -13,47 +13,19 @@ from typing import Any
 import numpy as np
 import pytest
 
+from e2e_flights import MIRRORED_GRID_STARTS, write_mirrored_grid_config
+
 from ftf_offboard.ports import free_udp_port_block
 
 pytestmark = pytest.mark.timeout(120)
 
-MIRRORED_STARTS = ((-1.5, -1.5, 0.0), (1.5, -1.5, 0.0), (-1.5, 1.5, 0.0), (1.5, 1.5, 0.0))
-"""v0 and v1 start south, v2 and v3 north of the 2-column grid whose first row (v0, v1) is the
-north one: the file's order would send them across each other (tests/test_e2e_slots.py flies it)."""
 LIVE_WAIT_S = 20.0
 """The bound given to --live: it returns as soon as every vehicle is placed, so this only
 matters when the test would fail."""
 
 
 def _config(directory: Path, base_port: int, autopilot: str = "px4") -> Path:
-    vehicles = "".join(f'[[vehicles]]\nname = "v{i}"\nurl = "udpin://127.0.0.1:{base_port + i}"\nsystem_id = {i + 1}\n'
-                       f'autopilot = "{autopilot}"\n\n' for i in range(4))
-    path = directory / "mirrored.toml"
-    path.write_text(f"""[mission]
-takeoff_altitude_m = 1.5
-
-[origin]
-lat_deg = 47.397742
-lon_deg = 8.545594
-alt_m = 488.0
-
-{vehicles}[formation]
-shape = "grid"
-spacing_m = 3.0
-columns = 2
-
-[formation.graph]
-topology = "ring"
-pins = {{ v0 = 1.0, v3 = 1.0 }}
-
-[leader]
-kind = "hold"
-position = [0.0, 0.0, 2.0]
-
-[safety]
-min_separation_m = 1.0
-""")
-    return path
+    return write_mirrored_grid_config(directory, base_port, autopilot=autopilot)
 
 
 def _simulator(children: Any, base_port: int, starts: tuple[tuple[float, float, float], ...],
@@ -82,13 +54,13 @@ def test_live_check_prints_where_the_vehicles_are_and_who_takes_which_slot(child
                                                                           autopilot: str) -> None:
     """PX4 streams positions unasked; ArduPilot only once asked (the stream requests)."""
     base = free_udp_port_block(8)
-    _simulator(children, base, MIRRORED_STARTS, autopilot)
+    _simulator(children, base, MIRRORED_GRID_STARTS, autopilot)
     result = _check(str(_config(tmp_path, base, autopilot)), "--live", f"{LIVE_WAIT_S:g}")
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
     live = _live_section(result.stdout)
     assert live[0].startswith(f"live: 4 of 4 vehicles placed within {LIVE_WAIT_S:g} s"), live[0]
-    for i, start in enumerate(MIRRORED_STARTS):
+    for i, start in enumerate(MIRRORED_GRID_STARTS):
         match = re.match(rf"  v{i}: \(([-+.\d]+), ([-+.\d]+), ([-+.\d]+)\); nearest v\d at ([.\d]+) m$", live[1 + i])
         assert match, live[1 + i]
         assert np.allclose([float(g) for g in match.groups()[:3]], start, atol=0.05), live[1 + i]

@@ -7,54 +7,27 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from e2e_flights import SPEED_OUTSIDE_LOCKSTEP, finish, run_summary, start_flight
+from e2e_flights import (
+    MIRRORED_GRID_SPACING_M,
+    MIRRORED_GRID_STARTS,
+    SPEED_OUTSIDE_LOCKSTEP,
+    finish,
+    run_summary,
+    start_flight,
+    write_mirrored_grid_config,
+)
 
 from ftf_offboard.ports import free_udp_port_block
 
-SPACING_M = 3.0
-MIRRORED_STARTS = "-1.5,-1.5,0;1.5,-1.5,0;-1.5,1.5,0;1.5,1.5,0"
-"""Vehicles 0 and 1 start south, 2 and 3 north: the grid's first row (0, 1) is the north one."""
+MIRRORED_STARTS = ";".join(",".join(f"{c:g}" for c in start) for start in MIRRORED_GRID_STARTS)
+SPACING_M = MIRRORED_GRID_SPACING_M
 
 
 def _config(directory: Path, base_port: int, assign_slots: bool) -> Path:
-    vehicles = "".join(f'[[vehicles]]\nname = "v{i}"\nurl = "udpin://127.0.0.1:{base_port + i}"\nsystem_id = {i + 1}\n\n'
-                       for i in range(4))
-    text = f"""[mission]
-takeoff_altitude_m = 1.5
-duration_s = 10.0
-settle_s = 1.0
-
-[origin]
-lat_deg = 47.397742
-lon_deg = 8.545594
-alt_m = 488.0
-
-{vehicles}[formation]
-shape = "grid"
-spacing_m = {SPACING_M}
-columns = 2
-assign_slots = {str(assign_slots).lower()}
-
-[formation.graph]
-topology = "ring"
-pins = {{ v0 = 1.0, v3 = 1.0 }}
-
-[leader]
-kind = "hold"
-position = [0.0, 0.0, 2.0]
-
-[control.inner_loop]
-preset = "ideal"
-
-[control.observer]
-enabled = false
-
-[safety]
-min_separation_m = 1.0
-"""
-    path = directory / "mirrored.toml"
-    path.write_text(text)
-    return path
+    return write_mirrored_grid_config(
+        directory, base_port, mission="duration_s = 10.0\nsettle_s = 1.0\n",
+        formation=f"assign_slots = {str(assign_slots).lower()}\n",
+        tables='[control.inner_loop]\npreset = "ideal"\n\n[control.observer]\nenabled = false\n\n')
 
 
 def _simulator(children, base: int):
