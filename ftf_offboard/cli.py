@@ -33,7 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("ftf_offboard.paper.cli", "reproduce Section 4 of the paper: figures and results"),
     "sim": ("ftf_offboard.sim.cli", "host simulated PX4-like quadrotors on MAVLink/UDP"),
     "fly": ("ftf_offboard.supervisor.cli", "fly a formation from a TOML config"),
-    "agent": ("ftf_offboard.supervisor.agent_cli", "fly one vehicle of a formation as a distributed agent over MQTT"),
+    "agent": ("ftf_offboard.supervisor.agent_cli", "fly one vehicle (or a shard of them) of a formation as a distributed agent over MQTT"),
     "impair": ("ftf_offboard.impair", "relay UDP between supervisor and vehicles with seeded loss, delay and bursts"),
     "provision-signing": ("ftf_offboard.provision",
                           "give each vehicle the config's MAVLink 2 signing key (SETUP_SIGNING) and check it signs"),

@@ -11,8 +11,9 @@ leaves out of its sum (the graph without that edge).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -47,6 +48,16 @@ class AgentSpec:
         missing = [n for n in (self.name, *self.neighbour_weights) if n not in self.offsets]
         if missing:
             raise ValueError(f"agent {self.name!r}: no offset for {', '.join(missing)}")
+
+    @property
+    def heard(self) -> Collection[str]:
+        """The vehicles whose states this agent hears over MQTT: its neighbours."""
+        return self.neighbour_weights.keys()
+
+    @property
+    def fleet(self) -> Collection[str]:
+        """Every vehicle name of the formation."""
+        return self.offsets.keys()
 
     @property
     def mean_offset(self) -> np.ndarray:
@@ -87,6 +98,26 @@ def agent_acceleration(
     return mu[0]
 
 
+class HeardVehicles(Protocol):
+    """Who a process on the bus is and whom it hears: an :class:`AgentSpec` (one vehicle) or a
+    :class:`~ftf_offboard.bus.shard.ShardSpec` (a group of vehicles flown by one process)."""
+
+    @property
+    def name(self) -> str:
+        """The process's name on the bus (its MQTT client id, its hold/resume proposals)."""
+        ...
+
+    @property
+    def heard(self) -> Collection[str]:
+        """The vehicles whose state topics it subscribes to."""
+        ...
+
+    @property
+    def fleet(self) -> Collection[str]:
+        """Every vehicle name of the formation (commands may name any of them)."""
+        ...
+
+
 MAX_TIME_SKEW_S = 30.0
 """A state or ready time further than this from the receiver's own shared time is refused, s:
 agents share one clock (the simulator's, or NTP-synchronised Unix time), so such a time is
@@ -94,7 +125,8 @@ forged or broken (a state stamped 1e300 once silenced a neighbour for the rest o
 
 
 class NeighbourStates:
-    """The latest state heard from each neighbour, dropped once older than ``stale_after_s``.
+    """The latest state heard from each of ``spec``'s heard vehicles (its neighbours), dropped
+    once older than ``stale_after_s``.
 
     Ages are measured on ``clock`` (monotonic wall time by default), at reception. Once
     :attr:`shared_now` is set (the agent knows the time the agents share), states stamped more
@@ -102,7 +134,7 @@ class NeighbourStates:
     ahead of the one held is.
     """
 
-    def __init__(self, spec: AgentSpec, stale_after_s: float = 0.5, clock: Callable[[], float] = time.monotonic,
+    def __init__(self, spec: HeardVehicles, stale_after_s: float = 0.5, clock: Callable[[], float] = time.monotonic,
                  max_skew_s: float = MAX_TIME_SKEW_S) -> None:
         self.spec = spec
         self.stale_after_s = stale_after_s
@@ -123,7 +155,7 @@ class NeighbourStates:
         states older than the one already held, and for times outside the window (the reason is
         then in :attr:`last_refusal`)."""
         self.last_refusal = ""
-        if state.name not in self.spec.neighbour_weights:
+        if state.name not in self.spec.heard:
             return False
         if not self.plausible_time(state.time_s):
             self.last_refusal = f"time {state.time_s:g} s is more than {self.max_skew_s:g} s from now"
@@ -151,7 +183,7 @@ class NeighbourStates:
     def all_at_least(self, time_s: float, *, fresh_only: bool = False) -> bool:
         """True when every neighbour (with ``fresh_only``: every one in :meth:`fresh`) has
         reported a state stamped at ``time_s`` or later."""
-        names = self.fresh() if fresh_only else self.spec.neighbour_weights
+        names = self.fresh() if fresh_only else self.spec.heard
         return all(name in self._latest and self._latest[name][0].time_s >= time_s - 1e-9 for name in names)
 
 

@@ -1,4 +1,8 @@
-"""One agent's MQTT link: publish its own state, hear its neighbours' (distributed mode)."""
+"""One agent's MQTT link: publish its vehicles' states, hear their neighbours' (distributed mode).
+
+The agent flies one vehicle or a shard of them (:mod:`ftf_offboard.bus.shard`); either way it
+subscribes to the state topics of the vehicles it needs and cannot see itself.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ import logging
 from collections import Counter
 from typing import Any
 
-from ftf_offboard.bus.agent import AgentSpec, NeighbourStates
+from ftf_offboard.bus.agent import HeardVehicles, NeighbourStates
 from ftf_offboard.bus.bridge_address import BrokerAddress
 from ftf_offboard.bus.payloads import (
     ClockChangePayload,
@@ -34,7 +38,8 @@ MAX_QUEUED = 100
 
 
 class AgentLink(MqttSession):
-    """Subscribes to the state topics of ``spec``'s neighbours only and keeps
+    """Subscribes to the state topics of ``spec``'s heard vehicles only (an agent's neighbours,
+    a shard's neighbours in other shards) and keeps
     :attr:`neighbours` current; bad payloads are counted in :attr:`rejected`, never raised.
     :attr:`received_states` counts the state messages received, by the vehicle of their topic.
 
@@ -46,7 +51,7 @@ class AgentLink(MqttSession):
     Use as ``async with AgentLink(broker, topics, spec) as link:``.
     """
 
-    def __init__(self, broker: BrokerAddress, topics: Topics, spec: AgentSpec, *, stale_after_s: float = 0.5,
+    def __init__(self, broker: BrokerAddress, topics: Topics, spec: HeardVehicles, *, stale_after_s: float = 0.5,
                  ready_max_age_s: float = 60.0) -> None:
         super().__init__(broker, identifier=f"ftf-agent-{topics.fleet}-{spec.name}")
         self.topics = topics
@@ -61,10 +66,10 @@ class AgentLink(MqttSession):
         self._heard = asyncio.Event()
 
     def subscriptions(self) -> list[tuple[str, int]]:
-        """The neighbours' state topics, QoS 0 (a state is superseded by the next one), and
+        """The heard vehicles' state topics, QoS 0 (a state is superseded by the next one), and
         every agent's ready topic, the operator's commands and every agent's hold/resume
         proposals, QoS 1."""
-        states = [(self.topics.state(name), 0) for name in self.spec.neighbour_weights]
+        states = [(self.topics.state(name), 0) for name in self.spec.heard]
         return [*states, (self.topics.all_ready, 1), (self.topics.commands, 1), (self.topics.all_clock_changes, 1)]
 
     def handle(self, topic: str, payload: Any) -> None:
@@ -75,7 +80,7 @@ class AgentLink(MqttSession):
             self._handle_ready(topic, agent, payload)
             return
         if topic == self.topics.commands:
-            self._queue(self.commands, topic, lambda: decode_command(topic, payload, tuple(self.spec.offsets)))
+            self._queue(self.commands, topic, lambda: decode_command(topic, payload, tuple(self.spec.fleet)))
             return
         if self.topics.agent_of_clock_topic(topic) is not None:
             self._queue(self.clock_changes, topic, lambda: decode_clock_change(topic, payload))
@@ -149,13 +154,14 @@ class AgentLink(MqttSession):
         return shared - self.ready_max_age_s <= time_s <= shared + self.neighbours.max_skew_s
 
     async def publish(self, state: VehicleStatePayload) -> None:
-        """Publish this agent's own state."""
-        await self.client.publish(self.topics.state(self.spec.name), encode_state(state), qos=0)
+        """Publish the state of one of this agent's vehicles, on that vehicle's state topic."""
+        await self.client.publish(self.topics.state(state.name), encode_state(state), qos=0)
 
-    async def publish_ready(self, time_s: float) -> None:
-        """Announce that this agent's takeoff settled at ``time_s`` (shared time)."""
-        ready = ReadyPayload(self.spec.name, time_s)
-        await self.client.publish(self.topics.ready(self.spec.name), encode_ready(ready), qos=1)
+    async def publish_ready(self, vehicle: str, time_s: float) -> None:
+        """Announce that the takeoff of ``vehicle`` (one of this agent's) settled at ``time_s``
+        (shared time)."""
+        ready = ReadyPayload(vehicle, time_s)
+        await self.client.publish(self.topics.ready(vehicle), encode_ready(ready), qos=1)
 
     async def publish_clock_change(self, command: str, time_s: float) -> None:
         """Propose to every agent that the operator's ``command`` take effect at ``time_s`` (shared time)."""

@@ -1,21 +1,25 @@
-"""A distributed agent's law: row i of law (10) from the neighbours heard over MQTT.
+"""A distributed agent's law: the rows of law (10) of its vehicles, their neighbours in other
+processes heard over MQTT.
 
-One agent flies one vehicle (``ftf-offboard agent``). Every tick it publishes its vehicle's
-state on the bus; in the formation phase it first waits briefly for its fresh neighbours' states
-of the same time (so agents on a lockstep simulator step together, whatever the broker's
-latency), then computes its own μ_i with :func:`~ftf_offboard.bus.agent.agent_acceleration`
-and flies it through the limits and (23) like the supervisor. The takeoff is the supervisor's
-tracking law on this vehicle alone.
+One agent process flies one vehicle or a shard of them (``ftf-offboard agent CONFIG --vehicle A
+[--vehicle B …]``). Every tick it publishes each of its vehicles' states on the bus; in the
+formation phase it first waits briefly for the fresh remote neighbours' states of the same time
+(so agents on a lockstep simulator step together, whatever the broker's latency), then computes
+μ_i of every vehicle it flies at once with :func:`~ftf_offboard.bus.shard.shard_acceleration`
+(the shard's own vehicles from its own telemetry, no broker round trip) and flies them through
+the limits and (23) like the supervisor. The takeoff is the supervisor's tracking law on the
+shard's vehicles alone.
 
 The agents obey the operator's commands on ``{root}/commands`` as the supervisor does: ``land``,
-``leave`` and ``rtl`` for their own vehicle (or every vehicle), and ``hold`` and ``resume`` at a
+``leave`` and ``rtl`` for their own vehicles (or every vehicle), and ``hold`` and ``resume`` at a
 time the agents agree on (:class:`~ftf_offboard.bus.agent.ClockChangeAgreement`), so that
 every agent's leader stops and starts again on the same τ.
 
-The leader's time τ is common to all agents: each announces when its takeoff settled on
-``{root}/agents/{name}/ready``, and every agent starts the formation at the latest announced
-time once every vehicle of the config has announced (docs/mqtt.md). Times on the bus are on the
-time the agents share (:meth:`~ftf_offboard.supervisor.clock.Clock.shared_offset_s`).
+The leader's time τ is common to all agents: each announces for each of its vehicles when its
+takeoff settled on ``{root}/agents/{name}/ready``, and every agent starts the formation at the
+latest announced time once every vehicle of the config has announced (docs/mqtt.md). Times on
+the bus are on the time the agents share
+(:meth:`~ftf_offboard.supervisor.clock.Clock.shared_offset_s`).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import aiomqtt
 import numpy as np
 
-from ftf_offboard.bus.agent import AgentSpec, ClockChangeAgreement, agent_acceleration
+from ftf_offboard.bus.agent import ClockChangeAgreement
 from ftf_offboard.bus.agent_link import AgentLink
 from ftf_offboard.bus.payloads import (
     FORMATION_COMMANDS,
@@ -33,6 +37,7 @@ from ftf_offboard.bus.payloads import (
     CommandPayload,
     VehicleStatePayload,
 )
+from ftf_offboard.bus.shard import RemoteStates, ShardSpec, shard_acceleration
 from ftf_offboard.supervisor.bus_link import apply_command
 from ftf_offboard.supervisor.compensation import Compensation
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, setpoints_from_acceleration
@@ -44,32 +49,30 @@ if TYPE_CHECKING:
     from ftf_offboard.supervisor.state import FleetState
 
 NEIGHBOUR_WAIT_S = 0.25
-"""Longest wall wait, per tick, for the fresh neighbours' states of the tick's time, s."""
+"""Longest wall wait, per tick, for the fresh remote neighbours' states of the tick's time, s."""
 READY_REPEAT_S = 0.5
-"""The ready announcement is repeated this often (clock time) through the takeoff hover and
-the formation, so that the others hear it even when it was the last one (this agent then
+"""The ready announcements are repeated this often (clock time) through the takeoff hover and
+the formation, so that the others hear them even when this agent was the last one (it then
 starts at once) or they subscribed late, s."""
 AGREEMENT_TIMEOUT_S = 30.0
 """Longest hover at the takeoff point waiting for the other agents' announcements, s."""
 
 
 class AgentLaw:
-    """The :class:`~ftf_offboard.supervisor.law_source.LawSource` of one agent.
+    """The :class:`~ftf_offboard.supervisor.law_source.LawSource` of one agent process, for the
+    vehicles of its shard (the flight's vehicles, in the shard's order).
 
     Args:
-        link: the agent's MQTT link (its neighbours' states, every agent's ready time).
-        spec: this vehicle's row of the formation: neighbours, pin, every offset, gains.
-        fleet: every vehicle name of the config; the formation starts once all are ready.
-        telemetry_timeout_s: a neighbour's state is carried forward at its velocity at most
-            this long (the link's ``stale_after_s`` drops it after that).
+        link: the agent's MQTT link (the remote neighbours' states, every agent's ready time).
+        spec: the shard's rows of the formation: its vehicles, the graph, every offset, gains.
+        telemetry_timeout_s: a remote neighbour's state is carried forward at its velocity at
+            most this long (the link's ``stale_after_s`` drops it after that).
     """
 
-    def __init__(self, link: AgentLink, spec: AgentSpec, fleet: tuple[str, ...], telemetry_timeout_s: float) -> None:
+    def __init__(self, link: AgentLink, spec: ShardSpec, telemetry_timeout_s: float) -> None:
         self.link = link
         self.spec = spec
-        self.fleet = fleet
         self.telemetry_timeout_s = telemetry_timeout_s
-        self._slot_offset = np.asarray(spec.offsets[spec.name], dtype=float) - spec.mean_offset
         self._shared_offset_s: float | None = None
         self._ready_shared_s: float | None = None
         self._settled_s: float | None = None
@@ -83,137 +86,166 @@ class AgentLaw:
         """The operator's commands this agent obeyed, as ``command`` or ``command vehicle``."""
 
     def formation_gate(self, settled_s: float) -> float | None:
-        """The latest ready time of every agent, on this agent's clock, once all have announced.
+        """The latest ready time of every vehicle, on this agent's clock, once all have announced.
 
         Every time is taken as the broker delivered it, this agent's own included (it hears
-        its own announcement too), so all agents compute the same start to the bit."""
-        assert self._shared_offset_s is not None, "the takeoff settled before the vehicle was heard"
+        its own announcements too), so all agents compute the same start to the bit."""
+        assert self._shared_offset_s is not None, "the takeoff settled before a vehicle was heard"
         if self._settled_s is None:
             self._settled_s = settled_s
             self._ready_shared_s = settled_s + self._shared_offset_s
+        fleet = self.spec.fleet
         ready = {name: t for name, t in self.link.ready_times.items()
-                 if name in self.fleet and self.link.plausible_ready_time(t)}
-        if set(ready) != set(self.fleet):
+                 if name in fleet and self.link.plausible_ready_time(t)}
+        if set(ready) != set(fleet):
             return None
         self._start_shared_s = max(ready.values())
         return self._start_shared_s - self._shared_offset_s
 
     async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer, motion: OwnMotion) -> None:
-        """Publish this vehicle's state (and its ready time while waiting for the others);
-        in the formation on the vehicle clock, wait for the fresh neighbours' states of this
-        time (agents on a lockstep simulator step together). On the wall clock the neighbours
-        tick at their own phases: waiting for their state of this very time cost up to a period
-        per tick (agents on real PX4 ticked at 25 Hz, not 50, and cycled at the tilt limit), so
-        their latest states are carried forward by their age instead."""
-        if not state.has_position()[0]:
+        """Publish the shard's vehicles' states (and their ready time while waiting for the
+        others); in the formation on the vehicle clock, wait for the fresh remote neighbours'
+        states of this time (agents on a lockstep simulator step together). On the wall clock
+        the neighbours tick at their own phases: waiting for their state of this very time cost
+        up to a period per tick (agents on real PX4 ticked at 25 Hz, not 50, and cycled at the
+        tilt limit), so their latest states are carried forward by their age instead."""
+        heard = state.has_position()
+        if not heard.any():
             return
         self._shared_offset_s = state.clock.shared_offset_s()
         shared_s = now_s + self._shared_offset_s
         if self.link.neighbours.shared_now is None:
             clock, offset = state.clock, self._shared_offset_s
             self.link.neighbours.shared_now = lambda: clock.now() + offset
-        commanded = sequencer.tracks[0].role is Role.COMMANDED
+        commanded = np.array([track.role is Role.COMMANDED for track in sequencer.tracks])
+        in_formation = commanded & (sequencer.phase is Phase.FORMATION)
         try:
             await self._obey_operator(shared_s, sequencer)
-            await self._publish_state(now_s, shared_s, state, motion, sequencer.phase is Phase.FORMATION and commanded)
-            await self._announce_ready(now_s, sequencer)
+            await self._publish_states(now_s, shared_s, state, motion, heard, in_formation)
+            await self._announce_ready(now_s, sequencer, commanded)
         except aiomqtt.MqttError:
             self.publish_errors += 1
-        if sequencer.phase is Phase.FORMATION and commanded and not isinstance(state.clock, WallClock):
+        if in_formation.any() and not isinstance(state.clock, WallClock):
             if not await self.link.wait_for_neighbours_at(shared_s, NEIGHBOUR_WAIT_S, fresh_only=True):
                 self.neighbour_wait_timeouts += 1
 
     async def _obey_operator(self, shared_s: float, sequencer: Sequencer) -> None:
-        """The operator's commands heard since the last tick, for this vehicle's one-vehicle
-        sequencer: ``land``/``leave``/``rtl`` naming another vehicle are that agent's business;
+        """The operator's commands heard since the last tick, for the shard's sequencer:
+        ``land``/``leave``/``rtl`` naming a vehicle of another shard are that agent's business;
         ``hold``/``resume`` are proposed to the others ``lead_s`` ahead, and every agreed
         change whose time has come is handed to the sequencer at that exact time."""
         for change in self.link.take_clock_changes():
             self.clock_changes.propose(change.command, change.time_s)
+        names = list(self.spec.names)
         for command in self.link.take_commands():
             if command.command in FORMATION_COMMANDS:
                 proposed_s = self.clock_changes.operator_command(command.command, shared_s)
                 if proposed_s is not None:
                     self.operator_commands.append(command.command)
                     await self.link.publish_clock_change(command.command, proposed_s)
-            elif command.vehicle in (None, self.spec.name):
+            elif command.vehicle is None or command.vehicle in names:
                 self.operator_commands.append(f"{command.command} {command.vehicle or ''}".strip())
-                apply_command(CommandPayload(command.command, command.vehicle), sequencer, [self.spec.name])
+                apply_command(CommandPayload(command.command, command.vehicle), sequencer, names)
         assert self._shared_offset_s is not None
         for command, at_shared_s in self.clock_changes.due(shared_s):
             sequencer.request_hold(command == "hold", at_shared_s - self._shared_offset_s)
 
-    async def _publish_state(self, now_s: float, shared_s: float, state: FleetState, motion: OwnMotion,
-                             in_formation: bool) -> None:
-        """The vehicle's state as this agent's law sees it: positions carried to ``now_s``, the
-        velocity made consistent with them, and the modelled acceleration (field ``a``)."""
-        mode = state.modes[0]
-        await self.link.publish(VehicleStatePayload(
-            name=self.spec.name,
-            time_s=shared_s,
-            position_enu=state.predicted_positions_enu(now_s, self.telemetry_timeout_s)[0],
-            velocity_enu=motion.velocities_enu[0],
-            yaw_rad=float(state.euler_enu()[0, 2]),
-            mode=mode.label if mode is not None else "",
-            armed=bool(mode is not None and mode.armed),
-            in_formation=in_formation,
-            acceleration_enu=np.clip(motion.accelerations_enu[0], -MAX_STATE_ACCELERATION_MPS2, MAX_STATE_ACCELERATION_MPS2),
-        ))
-        self.published_states += 1
+    async def _publish_states(self, now_s: float, shared_s: float, state: FleetState, motion: OwnMotion,
+                              heard: np.ndarray, in_formation: np.ndarray) -> None:
+        """Each heard vehicle's state as this agent's law sees it, on its own topic: positions
+        carried to ``now_s``, the velocity made consistent with them, and the modelled
+        acceleration (field ``a``)."""
+        positions = state.predicted_positions_enu(now_s, self.telemetry_timeout_s)
+        yaws = state.euler_enu()[:, 2].tolist()
+        accelerations = np.clip(motion.accelerations_enu, -MAX_STATE_ACCELERATION_MPS2, MAX_STATE_ACCELERATION_MPS2)
+        names, modes, flying = self.spec.names, state.modes, in_formation.tolist()
+        for k in np.flatnonzero(heard).tolist():
+            mode = modes[k]
+            await self.link.publish(VehicleStatePayload(
+                name=names[k],
+                time_s=shared_s,
+                position_enu=positions[k],
+                velocity_enu=motion.velocities_enu[k],
+                yaw_rad=yaws[k],
+                mode=mode.label if mode is not None else "",
+                armed=bool(mode is not None and mode.armed),
+                in_formation=flying[k],
+                acceleration_enu=accelerations[k],
+            ))
+            self.published_states += 1
 
-    async def _announce_ready(self, now_s: float, sequencer: Sequencer) -> None:
+    async def _announce_ready(self, now_s: float, sequencer: Sequencer, commanded: np.ndarray) -> None:
+        """The shard's settle time, for each vehicle it still commands, every
+        :data:`READY_REPEAT_S`; a takeoff hover longer than :data:`AGREEMENT_TIMEOUT_S` fails."""
         if self._ready_shared_s is None or sequencer.phase not in (Phase.TAKEOFF, Phase.FORMATION):
             return
         assert self._settled_s is not None
         if sequencer.phase is Phase.TAKEOFF and now_s - self._settled_s > AGREEMENT_TIMEOUT_S:
-            missing = sorted(set(self.fleet) - set(self.link.ready_times))
+            missing = [name for name in self.spec.fleet if name not in self.link.ready_times]
             sequencer.abort(f"not every agent ready within {AGREEMENT_TIMEOUT_S:g} s: {', '.join(missing)}", now_s)
             return
         if now_s - self._last_ready_s >= READY_REPEAT_S:
             self._last_ready_s = now_s
-            await self.link.publish_ready(self._ready_shared_s)
+            for k in np.flatnonzero(commanded).tolist():
+                await self.link.publish_ready(self.spec.names[k], self._ready_shared_s)
+
+    def remote_states(self, shared_s: float, leads_s: np.ndarray, leader_acceleration: np.ndarray) -> RemoteStates:
+        """The fresh remote neighbours carried forward to ``shared_s`` plus each axis's lead
+        ``leads_s``, as the own states were predicted, at the acceleration the neighbour's agent
+        models for it (or the leader's p̈_d from a sender that does not say)."""
+        fresh = self.link.neighbours.fresh()
+        if not fresh:
+            return {}
+        heard = list(fresh.values())
+        times = np.array([state.time_s for state in heard])
+        positions = np.array([state.position_enu for state in heard], dtype=float)
+        velocities = np.array([state.velocity_enu for state in heard], dtype=float)
+        accelerations = np.array([leader_acceleration if state.acceleration_enu is None else state.acceleration_enu
+                                  for state in heard], dtype=float)
+        ages = np.clip(shared_s - times, 0.0, self.telemetry_timeout_s)[:, None] + leads_s
+        carried = positions + velocities * ages + 0.5 * accelerations * ages * ages
+        return dict(zip(fresh, zip(carried, velocities + accelerations * ages)))
 
     def setpoints(self, now_s: float, phase: Phase, plan: TickPlan, positions: np.ndarray,
                   velocities: np.ndarray, yaw_enu: np.ndarray, limits: Limits,
                   compensation: Compensation) -> Setpoints:
-        """In the formation μ_i of (10) from the heard neighbours (their states carried forward
-        to this tick plus each axis's lead, as the own state was predicted, at the acceleration
-        the neighbour's agent models for it, or the leader's p̈_d from a sender that does not
-        say), then −d̂ → limits → (23), with e_i = p_i − (p_d + Δ_i − Δ̄) of (11)
-        recorded; before it the takeoff's tracking law (:func:`compute_setpoints`)."""
+        """In the formation μ_i of (10) for every vehicle of the plan at once (the shard's
+        own vehicles as predicted, the remote neighbours by :meth:`remote_states`), then
+        −d̂ → limits → (23), with e_i = p_i − (p_d + Δ_i − Δ̄) of (11) recorded; before it the
+        takeoff's tracking law (:func:`compute_setpoints`)."""
         assert plan.formation is not None and plan.leader is not None
         if phase is not Phase.FORMATION or self._shared_offset_s is None:
             return compute_setpoints(positions, velocities, plan.formation, plan.leader, yaw_enu, limits,
                                      disturbance=compensation.disturbance)
-        shared_s = now_s + self._shared_offset_s
-        leader_acceleration = np.asarray(plan.leader[2], dtype=float)
-        neighbours = {}
-        for name, heard in self.link.neighbours.fresh().items():
-            ages = float(np.clip(shared_s - heard.time_s, 0.0, self.telemetry_timeout_s)) + compensation.leads_s
-            acceleration = leader_acceleration if heard.acceleration_enu is None else heard.acceleration_enu
-            neighbours[name] = (heard.position_enu + heard.velocity_enu * ages + 0.5 * acceleration * ages * ages,
-                                heard.velocity_enu + acceleration * ages)
-        mu = agent_acceleration(self.spec, positions[0], velocities[0], neighbours, plan.leader)
+        remote = self.remote_states(now_s + self._shared_offset_s, compensation.leads_s,
+                                    np.asarray(plan.leader[2], dtype=float))
+        mu = shard_acceleration(self.spec, plan.vehicles, positions, velocities, remote, plan.leader)
         errors, error_rates = self.tracking_errors(phase, plan, positions, velocities)
-        return setpoints_from_acceleration(errors, error_rates, mu[None, :], yaw_enu, limits,
+        return setpoints_from_acceleration(errors, error_rates, mu, yaw_enu, limits,
                                            disturbance=compensation.disturbance)
 
     def tracking_errors(self, phase: Phase, plan: TickPlan, positions: np.ndarray,
                         velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """In the formation e_i = p_i − (p_d + Δ_i − Δ̄) of the whole formation (this vehicle's
-        plan holds it alone, at a zero offset); before it the takeoff's (11)."""
+        """In the formation e_i = p_i − (p_d + Δ_i − Δ̄) of the whole formation (the shard's
+        plan holds its vehicles at zero offsets); before it the takeoff's (11)."""
         assert plan.leader is not None
         if phase is not Phase.FORMATION or self._shared_offset_s is None:
             return formation_tracking_errors(plan, positions, velocities)
         leader_position, leader_velocity, _ = plan.leader
-        return positions - (leader_position + self._slot_offset), velocities - leader_velocity
+        return (positions - (leader_position + self.spec.slot_offsets[plan.vehicles]),
+                velocities - leader_velocity)
 
     def summary(self) -> dict[str, Any]:
-        """run.json's ``agent`` entry: what this agent heard and published."""
+        """run.json's ``agent`` entry: what this agent heard and published (``pin`` too for a
+        one-vehicle agent, as before shards)."""
+        names = self.spec.names
+        one_vehicle = {"pin": self.spec.pin(names[0])} if len(names) == 1 else {}
         return {"agent": {
             "name": self.spec.name,
-            "neighbours": sorted(self.spec.neighbour_weights),
-            "pin": self.spec.pin,
+            "vehicles": list(names),
+            "neighbours": sorted(self.spec.heard),
+            **one_vehicle,
+            "pins": {name: self.spec.pin(name) for name in names},
             "received_states": dict(self.link.received_states),
             "rejected_messages": self.link.rejected,
             "published_states": self.published_states,
