@@ -5,6 +5,7 @@ vehicles see each other in the process's own telemetry; across shards only throu
 from __future__ import annotations
 
 import math
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +24,11 @@ INITIAL_POSITIONS = "0,3,0;-3,0,0;0,-3,0;3,0,0"
 ``safety.min_separation_m``."""
 
 
-def write_four_vehicle_config(directory: Path, target_base_port: int, broker: tuple[str, int], fleet: str,
+def write_four_vehicle_config(directory: Path, target_base_port: int, broker: tuple[str, int] | None, fleet: str,
                               duration_s: float) -> Path:
     """The Section 4 config with a fourth vehicle: a square of radius 2 m on the path graph
-    uav1–uav2–uav3–uav4 (b1 = 1), vehicle i on udpin 127.0.0.1:base+i, an ``[mqtt]`` table."""
+    uav1–uav2–uav3–uav4 (b1 = 1), vehicle i on udpin 127.0.0.1:base+i, and an ``[mqtt]`` table
+    for ``broker`` unless it is None."""
     text = SECTION4.read_text()
     for i in range(3):
         text = text.replace(f"udpin://127.0.0.1:{14540 + i}", f"udpin://127.0.0.1:{target_base_port + i}")
@@ -38,9 +40,10 @@ def write_four_vehicle_config(directory: Path, target_base_port: int, broker: tu
     text = text.replace("radius_m = 1.0", "radius_m = 2.0", 1)
     text = text.replace("duration_s = 40.0", f"duration_s = {duration_s}")
     text = text.replace("center = [0.0, 0.0, 5.0]", "center = [0.0, 0.0, 2.0]")
-    host, port = broker
-    text += f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "{fleet}"\n'
-    path = directory / "four.toml"
+    if broker is not None:
+        host, port = broker
+        text += f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "{fleet}"\n'
+    path = directory / f"four-{fleet}.toml"
     path.write_text(text)
     return path
 
@@ -100,6 +103,40 @@ def test_two_shards_of_two_fly_the_formation_over_mqtt(children: Any, mosquitto_
         assert set(errors) == set(vehicles), (shard, errors)
         assert max(errors.values()) < 5e-2, (shard, errors)
     assert len(starts) == 1, f"the shards disagree on the formation start: {starts}"
+
+
+def _formation_positions(run_dir: Path) -> dict[tuple[str, float], tuple[float, ...]]:
+    """Each vehicle's position at each commanded formation tick, by (vehicle, τ rounded to ms)."""
+    start_s = run_summary(run_dir)["formation_start_s"]
+    return {(row["vehicle"], round(float(row["time_s"]) - start_s, 3)): tuple(float(row[f"{k}_m"]) for k in "xyz")
+            for row in csv_rows(run_dir) if row["phase"] == "formation" and row["role"] == "commanded"}
+
+
+def test_a_shard_of_every_vehicle_flies_the_supervisors_flight(children: Any, mosquitto_broker: tuple[str, int],
+                                                               tmp_path: Path) -> None:
+    """``agent --vehicle`` × 4 and ``fly`` on the same lockstep simulator flight: the same law,
+    so the same flight; the shard's first formation tick comes one tick later (its own ready
+    announcements come back from the broker first), a difference the fixed-time law removes."""
+    for run in ("fly", "shard"):
+        vehicle_ports = free_udp_port_block(4)
+        bind_ports = free_udp_port_block(4, avoid=range(vehicle_ports, vehicle_ports + 4))
+        simulator = start_four_vehicle_simulator(children, vehicle_ports, bind_ports)
+        broker = mosquitto_broker if run == "shard" else None
+        config = write_four_vehicle_config(tmp_path, vehicle_ports, broker, f"e2e-{run}", duration_s=16.0)
+        command = ("fly",) if run == "fly" else ("agent", *(a for v in NAMES for a in ("--vehicle", v)))
+        code, stderr = finish(children.ftf_offboard(*command, str(config), "--clock", "vehicle",
+                                                    "--out", str(tmp_path / run), "--quiet"))
+        assert code == 0, (run, stderr[-2000:])
+        simulator.send_signal(signal.SIGTERM)
+        simulator.wait(10)
+
+    flown, sharded = _formation_positions(tmp_path / "fly"), _formation_positions(tmp_path / "shard")
+    last_tau = max(tau for _, tau in flown)
+    late = [key for key in flown if key in sharded and key[1] >= last_tau - 5.0]
+    assert len(late) > 4 * 200
+    assert max(math.dist(flown[key], sharded[key]) for key in late) < 1e-3
+    steady = [run_summary(tmp_path / run)["results"]["overall"]["steady_state_error_m"] for run in ("fly", "shard")]
+    assert steady[1] == pytest.approx(steady[0], rel=0.1), steady
 
 
 @pytest.mark.parametrize(("vehicles", "message"), [
