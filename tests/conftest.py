@@ -111,7 +111,8 @@ def children() -> Iterator[ChildProcesses]:
 def start_mosquitto(children: ChildProcesses, directory: str, listener_options: str = "",
                     anonymous: bool = True) -> tuple[str, int, subprocess.Popen[str]]:
     """Start a real mosquitto broker on a free port of 127.0.0.1 through ``children`` (which
-    stops it), logging into ``directory``; returns once it listens.
+    stops it), logging into ``directory``; returns once it listens. It sends each message at
+    once (``set_tcp_nodelay``), as docker/mosquitto/mosquitto.conf does.
 
     ``listener_options``: more lines of mosquitto.conf for the listener (``password_file``,
     ``certfile``…); ``anonymous=False`` refuses clients without credentials.
@@ -119,7 +120,7 @@ def start_mosquitto(children: ChildProcesses, directory: str, listener_options: 
     return start_mosquitto_with_config(
         children, directory,
         lambda port: f"per_listener_settings false\nlistener {port} {LOOPBACK}\n{listener_options}\n"
-                     f"allow_anonymous {'true' if anonymous else 'false'}\npersistence false\n")
+                     f"allow_anonymous {'true' if anonymous else 'false'}\npersistence false\nset_tcp_nodelay true\n")
 
 
 def start_mosquitto_with_config(children: ChildProcesses, directory: str,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
 from types import TracebackType
 from typing import Any, Self
 
@@ -21,6 +22,12 @@ _LOGGED_HANDLER_ERRORS = 10
 CONNECT_TIMEOUT_S = 5.0
 """How long connecting to the broker may take before it is an error, seconds."""
 
+NO_DELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+"""Every message leaves at once (paho-mqtt leaves Nagle's algorithm on): with it, a small
+message written while the previous one was unacknowledged waited for the broker's delayed ACK,
+≈ 40 ms on Linux; a shard's QoS 1 ready announcements, one after the other, then took 0.4 s of
+its tick and the lockstep simulator stopped waiting for it."""
+
 
 class MqttSession:
     """An aiomqtt client that subscribes to :meth:`subscriptions` and hands every incoming
@@ -36,7 +43,8 @@ class MqttSession:
         if broker.tls:
             tls = aiomqtt.TLSParameters(ca_certs=broker.ca_file, certfile=broker.cert_file, keyfile=broker.key_file)
         self.client = aiomqtt.Client(broker.host, broker.port, identifier=identifier, timeout=CONNECT_TIMEOUT_S,
-                                     username=broker.username, password=broker.password, tls_params=tls)
+                                     username=broker.username, password=broker.password, tls_params=tls,
+                                     socket_options=(NO_DELAY,))
         self._reader: asyncio.Task[None] | None = None
         self.handler_errors = 0
         """Messages whose handling raised (dropped; the reader went on)."""
