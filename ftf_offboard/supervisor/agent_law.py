@@ -24,6 +24,7 @@ the bus are on the time the agents share
 
 from __future__ import annotations
 
+import asyncio
 from typing import TYPE_CHECKING, Any
 
 import aiomqtt
@@ -176,7 +177,9 @@ class AgentLaw:
 
     async def _announce_ready(self, now_s: float, sequencer: Sequencer, commanded: np.ndarray) -> None:
         """The shard's settle time, for each vehicle it still commands, every
-        :data:`READY_REPEAT_S`; a takeoff hover longer than :data:`AGREEMENT_TIMEOUT_S` fails."""
+        :data:`READY_REPEAT_S` (QoS 1: all at once, so that the broker's acknowledgements are
+        awaited together, not one after the other); a takeoff hover longer than
+        :data:`AGREEMENT_TIMEOUT_S` fails."""
         if self._ready_shared_s is None or sequencer.phase not in (Phase.TAKEOFF, Phase.FORMATION):
             return
         assert self._settled_s is not None
@@ -186,8 +189,9 @@ class AgentLaw:
             return
         if now_s - self._last_ready_s >= READY_REPEAT_S:
             self._last_ready_s = now_s
-            for k in np.flatnonzero(commanded).tolist():
-                await self.link.publish_ready(self.spec.names[k], self._ready_shared_s)
+            ready_s = self._ready_shared_s
+            await asyncio.gather(*(self.link.publish_ready(self.spec.names[k], ready_s)
+                                   for k in np.flatnonzero(commanded).tolist()))
 
     def remote_states(self, shared_s: float, leads_s: np.ndarray, leader_acceleration: np.ndarray) -> RemoteStates:
         """The fresh remote neighbours carried forward to ``shared_s`` plus each axis's lead
