@@ -56,11 +56,12 @@ VEHICLES_PER_PORT = 200
 ``--vehicles-per-target-port``."""
 
 
-def write_config(directory: Path, port: int, count: int, columns: int, duration_s: float, inner_loop: str) -> Path:
-    """The grid's flight config: vehicle i on ``udpin://127.0.0.1:port + i // VEHICLES_PER_PORT``,
-    told apart by system id ``i % VEHICLES_PER_PORT + 1``."""
-    vehicles = "\n".join(f'[[vehicles]]\nname = "v{i + 1}"\nurl = "udpin://127.0.0.1:{port + i // VEHICLES_PER_PORT}"\n'
-                         f'system_id = {i % VEHICLES_PER_PORT + 1}\n' for i in range(count))
+def write_config(directory: Path, port: int, count: int, columns: int, duration_s: float, inner_loop: str,
+                 vehicles_per_port: int = VEHICLES_PER_PORT) -> Path:
+    """The grid's flight config: vehicle i on ``udpin://127.0.0.1:port + i // vehicles_per_port``,
+    told apart by system id ``i % vehicles_per_port + 1``."""
+    vehicles = "\n".join(f'[[vehicles]]\nname = "v{i + 1}"\nurl = "udpin://127.0.0.1:{port + i // vehicles_per_port}"\n'
+                         f'system_id = {i % vehicles_per_port + 1}\n' for i in range(count))
     gains = ('kp = 2.0\nkd = 2.0\n\n[control.inner_loop]\npreset = "px4"\n' if inner_loop == "px4"
              else 'kp = 3.5\nkd = 4.5\n\n[control.inner_loop]\npreset = "ideal"\n')
     extent = SPACING_M * max(columns, math.ceil(count / columns)) + 20.0
