@@ -115,8 +115,11 @@ def _formation_positions(run_dir: Path) -> dict[tuple[str, float], tuple[float, 
 def test_a_shard_of_every_vehicle_flies_the_supervisors_flight(children: Any, mosquitto_broker: tuple[str, int],
                                                                tmp_path: Path) -> None:
     """``agent --vehicle`` × 4 and ``fly`` on the same lockstep simulator flight: the same law,
-    so the same flight; the shard's first formation tick comes one tick later (its own ready
-    announcements come back from the broker first), a difference the fixed-time law removes."""
+    so the same formation. Not to the last bit: the lockstep flight is not bit-reproducible (two
+    ``fly`` runs differ by up to 5.3 mm late in the formation, from millimetre differences in the
+    takeoff that the discrete-time law's residual keeps), and the shard starts one tick later (its own ready
+    announcements come back from the broker first). A shard that flew another law (an edge
+    missing, a neighbour's state stale) would be centimetres to metres off."""
     for run in ("fly", "shard"):
         vehicle_ports = free_udp_port_block(4)
         bind_ports = free_udp_port_block(4, avoid=range(vehicle_ports, vehicle_ports + 4))
@@ -134,9 +137,9 @@ def test_a_shard_of_every_vehicle_flies_the_supervisors_flight(children: Any, mo
     last_tau = max(tau for _, tau in flown)
     late = [key for key in flown if key in sharded and key[1] >= last_tau - 5.0]
     assert len(late) > 4 * 200
-    assert max(math.dist(flown[key], sharded[key]) for key in late) < 1e-3
+    assert max(math.dist(flown[key], sharded[key]) for key in late) < 1e-2
     steady = [run_summary(tmp_path / run)["results"]["overall"]["steady_state_error_m"] for run in ("fly", "shard")]
-    assert steady[1] == pytest.approx(steady[0], rel=0.1), steady
+    assert steady[1] == pytest.approx(steady[0], abs=1e-3), steady
 
 
 @pytest.mark.parametrize(("vehicles", "message"), [
