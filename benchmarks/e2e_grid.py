@@ -12,7 +12,12 @@ The leader holds over the grid's centre, so each vehicle climbs to and holds the
 the cost of flying the fleet, not of a manoeuvre (slots far from the starts had pairs pass closer
 than the 1 m separation limit, which landed the flight early).
 
-Run: ``PYTHONPATH=. python3 benchmarks/e2e_grid.py [--count 100] [--columns 10] [--duration 20]``.
+``--telemetry-streams all needed`` flies the grid once per setting of ``[control] telemetry_streams``
+(PX4's default streams as they are, or only those the formation reads), one after the other, and
+prints the ratio of each to the first.
+
+Run: ``PYTHONPATH=. python3 benchmarks/e2e_grid.py [--count 100] [--columns 10] [--duration 20]
+[--telemetry-streams all needed]``.
 """
 
 from __future__ import annotations
@@ -57,9 +62,9 @@ VEHICLES_PER_PORT = 200
 
 
 def write_config(directory: Path, port: int, count: int, columns: int, duration_s: float, inner_loop: str,
-                 vehicles_per_port: int = VEHICLES_PER_PORT) -> Path:
+                 vehicles_per_port: int = VEHICLES_PER_PORT, telemetry_streams: str = "all") -> Path:
     """The grid's flight config: vehicle i on ``udpin://127.0.0.1:port + i // vehicles_per_port``,
-    told apart by system id ``i % vehicles_per_port + 1``."""
+    told apart by system id ``i % vehicles_per_port + 1``; ``[control] telemetry_streams`` as given."""
     vehicles = "\n".join(f'[[vehicles]]\nname = "v{i + 1}"\nurl = "udpin://127.0.0.1:{port + i // vehicles_per_port}"\n'
                          f'system_id = {i % vehicles_per_port + 1}\n' for i in range(count))
     gains = ('kp = 2.0\nkd = 2.0\n\n[control.inner_loop]\npreset = "px4"\n' if inner_loop == "px4"
@@ -92,6 +97,7 @@ position = [{SPACING_M * (columns - 1) / 2}, {SPACING_M * (math.ceil(count / col
 [control]
 scheme = "fixed_time"
 rate_hz = 50.0
+telemetry_streams = "{telemetry_streams}"
 
 [control.gains]
 {gains}
@@ -140,7 +146,7 @@ class GridFlight:
     its first events other than phases and disarms."""
 
 
-def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> GridFlight:
+def fly(count: int, columns: int, duration_s: float, inner_loop: str, telemetry_streams: str = "all") -> GridFlight:
     """Fly the grid once: the simulator in lockstep, ``fly --clock vehicle`` against it."""
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     with tempfile.TemporaryDirectory(prefix="ftf-e2e-grid-") as tmp:
@@ -148,7 +154,8 @@ def fly(count: int, columns: int, duration_s: float, inner_loop: str) -> GridFli
         ports = math.ceil(count / VEHICLES_PER_PORT)
         port = free_udp_port_block(ports)
         bind = free_udp_port_block(count, avoid=list(range(port, port + ports)))
-        config = write_config(directory, port, count, columns, duration_s, inner_loop)
+        config = write_config(directory, port, count, columns, duration_s, inner_loop,
+                              telemetry_streams=telemetry_streams)
         sim = subprocess.Popen(
             [sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", str(count), "--target-base-port", str(port),
              "--vehicles-per-target-port", str(VEHICLES_PER_PORT), "--gcs-port", "0", "--bind-base-port", str(bind),
@@ -193,18 +200,24 @@ def main() -> None:
     parser.add_argument("--columns", type=int, default=10)
     parser.add_argument("--duration", type=float, default=20.0, help="mission duration_s (formation phase)")
     parser.add_argument("--inner-loop", choices=("px4", "paper"), default="px4")
+    parser.add_argument("--telemetry-streams", nargs="+", choices=("all", "needed"), default=["all"],
+                        help="fly once per [control] telemetry_streams value; ratios against the first")
     args = parser.parse_args()
     baseline = baseline_decode_s()
     print(f"baseline: one pymavlink decode of LOCAL_POSITION_NED = {baseline * 1e6:.2f} µs; "
           f"load average {os.getloadavg()[0]:.2f}")
-    result = fly(args.count, args.columns, args.duration, args.inner_loop)
-    flown_s, wall_s, sim_cpu_s, fly_cpu_s, code = (result.flown_s, result.wall_s, result.sim_cpu_s, result.fly_cpu_s,
-                                                  result.exit_code)
-    print(f"{'vehicles':>8} {'inner loop':>10} {'vehicle s (csv)':>16} {'wall s':>8} {'real-time factor':>17} "
-          f"{'sim CPU s':>10} {'fly CPU s':>10} {'wall per vehicle s (× baseline)':>32} {'fly exit':>8}")
-    print(f"{args.count:>8} {args.inner_loop:>10} {flown_s:>16.1f} {wall_s:>8.1f} {flown_s / wall_s:>17.2f} "
-          f"{sim_cpu_s:>10.1f} {fly_cpu_s:>10.1f} {wall_s / flown_s / baseline:>32.0f} {code:>8}")
-    print(f"outcome: {result.outcome}; load average after: {os.getloadavg()[0]:.2f}")
+    print(f"{'vehicles':>8} {'inner loop':>10} {'streams':>8} {'vehicle s (csv)':>16} {'wall s':>8} "
+          f"{'real-time factor':>17} {'sim CPU s':>10} {'fly CPU s':>10} {'wall per vehicle s (× baseline)':>32} "
+          f"{'fly exit':>8} {'factor ÷ first':>15}")
+    first_factor = None
+    for streams in args.telemetry_streams:
+        result = fly(args.count, args.columns, args.duration, args.inner_loop, streams)
+        factor = result.flown_s / result.wall_s
+        first_factor = first_factor or factor
+        print(f"{args.count:>8} {args.inner_loop:>10} {streams:>8} {result.flown_s:>16.1f} {result.wall_s:>8.1f} "
+              f"{factor:>17.2f} {result.sim_cpu_s:>10.1f} {result.fly_cpu_s:>10.1f} "
+              f"{result.wall_s / result.flown_s / baseline:>32.0f} {result.exit_code:>8} {factor / first_factor:>15.2f}")
+        print(f"outcome: {result.outcome}; load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -76,6 +76,10 @@ RENAMED_SHAPE_ANGLES = {
 """``[formation]`` angles that were degrees from East counter-clockwise, and the compass-degree
 keys (0 North, clockwise, as every key named heading) that replace them."""
 TOPOLOGIES = ("path", "ring", "complete")
+TELEMETRY_STREAMS = ("all", "needed")
+"""``[control] telemetry_streams``: "all" leaves the autopilot's default streams as they are (and
+asks for ATTITUDE and LOCAL_POSITION_NED at the control rate); "needed" also slows or stops the
+ones the formation reads little of or not at all (``Autopilot.needed_stream_rates_hz``)."""
 TOP_LEVEL_TABLES = (
     "mission", "origin", "vehicles", "formation", "leader", "control", "safety", "failsafe", "mqtt",
 )
@@ -346,6 +350,7 @@ class FlightConfig:
             formation's start (``[formation] assign_slots``); False: vehicle i flies Δ_i.
         settle_s: at the mission's end the formation holds at rest this long before landing, s.
         rest_speed_mps: landing starts only once every vehicle is slower than this, m/s.
+        telemetry_streams: one of :data:`TELEMETRY_STREAMS`.
     """
 
     source: Path
@@ -372,6 +377,7 @@ class FlightConfig:
     assign_slots: bool = True
     settle_s: float = DEFAULT_SETTLE_S
     rest_speed_mps: float = DEFAULT_REST_SPEED_MPS
+    telemetry_streams: str = "all"
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -450,6 +456,7 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
     rate_hz = control.number(
         "rate_hz", DEFAULT_CONTROL_RATE_HZ, Range(MIN_CONTROL_RATE_HZ, 1000.0, low_open=True)
     )
+    telemetry_streams = control.string("telemetry_streams", "all", TELEMETRY_STREAMS)
     yaw = _yaw(control.table("yaw"))
     inner_loop = _inner_loop(control.table("inner_loop"), vehicles)
     observer = _translational_observer(control.table("observer"), inner_loop)
@@ -469,7 +476,7 @@ def parse_config(data: dict[str, object], source: str) -> FlightConfig:
         safety=safety, failsafe=failsafe, takeoff_altitude_m=takeoff_altitude_m,
         duration_s=duration_s, log_dir=log_dir, origin=origin, mqtt=mqtt,
         inner_loop=inner_loop, observer=observer, monitor=monitor, assign_slots=assign_slots,
-        settle_s=settle_s, rest_speed_mps=rest_speed_mps,
+        settle_s=settle_s, rest_speed_mps=rest_speed_mps, telemetry_streams=telemetry_streams,
     )
 
 

@@ -40,6 +40,6 @@ def test_every_key_of_the_schema_is_documented() -> None:
         "thrust_time_constant_s", "drag_per_s", "predict", "enabled", "rho1", "rho2", "rho3", "alpha",
         "max_disturbance_mps2", "tolerance_m", "deadline_s", "saturation_window_s", "saturation_fraction", "action",
         "assign_slots", "ramp_s", "settle_s", "rest_speed_mps", "min_separation_m", "separation_action",
-        "max_rate_deg_s", "start_at_full_speed",
+        "max_rate_deg_s", "start_at_full_speed", "telemetry_streams",
     }
     assert schema_keys - documented == set()

@@ -106,6 +106,9 @@ class ArduPilotAutopilot:
     name = "ardupilot"
     connect_timeout_s = CONNECT_TIMEOUT_S
     streamed_messages = (MSG_LOCAL_POSITION_NED, MSG_ATTITUDE, MSG_GLOBAL_POSITION_INT)
+    needed_stream_rates_hz: dict[int, float] = {}
+    """ArduPilot streams nothing but HEARTBEAT until asked, so only what is needed comes
+    already (unless REQUEST_DATA_STREAM's fallback had to ask for everything)."""
     data_stream_fallback = True
     parameters = ("GUID_OPTIONS", "MOT_THST_HOVER")
 

@@ -13,7 +13,9 @@ than a climb rate, landing by mode LAND (9); see docs/ardupilot.md.
 
 Besides the translations, an adapter says what the connect phase needs: how long the vehicle
 may take to be ready (``connect_timeout_s``), which messages to ask for at the control rate
-(``streamed_messages``), whether to fall back to REQUEST_DATA_STREAM (``data_stream_fallback``),
+(``streamed_messages``), which of its default streams to slow or stop when a config asks for only
+the telemetry the formation reads (``needed_stream_rates_hz``, ``[control] telemetry_streams =
+"needed"``), whether to fall back to REQUEST_DATA_STREAM (``data_stream_fallback``),
 and which parameters to read, set and check (``parameters``, :meth:`parameter_target`,
 :meth:`parameter_check`; :mod:`ftf_offboard.supervisor.parameters` runs that exchange).
 """
@@ -36,6 +38,15 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_ATTITUDE = 30
 MSG_LOCAL_POSITION_NED = 32
 MSG_GLOBAL_POSITION_INT = 33
+MSG_GPS_RAW_INT = 24
+MSG_ATTITUDE_QUATERNION = 31
+MSG_VFR_HUD = 74
+MSG_ATTITUDE_TARGET = 83
+MSG_POSITION_TARGET_LOCAL_NED = 85
+MSG_ALTITUDE = 141
+NEEDED_GLOBAL_POSITION_RATE_HZ = 10.0
+"""GLOBAL_POSITION_INT's rate, Hz, when only the needed telemetry is asked for: it places the
+local origin before the flight and gives the MQTT states (10 Hz) their latitude and longitude."""
 
 #: SET_ATTITUDE_TARGET.type_mask: the three body rates ignored, attitude and thrust used.
 ATTITUDE_TARGET_IGNORE_BODY_RATES = 1 | 2 | 4
@@ -86,6 +97,9 @@ class Autopilot(Protocol):
     """Longest wait from the link opening to heartbeat, position and origin, seconds."""
     streamed_messages: tuple[int, ...]
     """Message ids asked for with SET_MESSAGE_INTERVAL at the control rate while connecting."""
+    needed_stream_rates_hz: dict[int, float]
+    """With ``[control] telemetry_streams = "needed"``: the autopilot's default streams the
+    supervisor reads too little of or not at all, each with the rate to ask for, Hz (0: stop)."""
     data_stream_fallback: bool
     """Also send REQUEST_DATA_STREAM when SET_MESSAGE_INTERVAL is refused or not obeyed."""
     parameters: tuple[str, ...]
@@ -157,6 +171,17 @@ class Px4Autopilot:
     connect_timeout_s = 30.0
     streamed_messages = (MSG_LOCAL_POSITION_NED, MSG_ATTITUDE)
     """GLOBAL_POSITION_INT comes by default (it places the local origin)."""
+    needed_stream_rates_hz = {
+        MSG_GLOBAL_POSITION_INT: NEEDED_GLOBAL_POSITION_RATE_HZ,
+        MSG_ATTITUDE_QUATERNION: 0.0, MSG_GPS_RAW_INT: 0.0, MSG_VFR_HUD: 0.0, MSG_ATTITUDE_TARGET: 0.0,
+        MSG_POSITION_TARGET_LOCAL_NED: 0.0, MSG_ALTITUDE: 0.0,
+    }
+    """PX4 streams ~263 messages a second on its onboard link once ATTITUDE and
+    LOCAL_POSITION_NED come at a 50 Hz control rate (mavlink-px4-surface.md §15); the formation
+    reads ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE and
+    GLOBAL_POSITION_INT. These six others (100 a second) are stopped and GLOBAL_POSITION_INT
+    slowed from 50 to 10 Hz: ~123 a second are left. HOME_POSITION, BATTERY_STATUS and
+    SYSTEM_TIME (2 a second) are kept."""
     data_stream_fallback = False
     parameters: tuple[str, ...] = ("MPC_THR_HOVER",)
     """MPC_THR_HOVER: the hover thrust PX4's own position controller starts from."""

@@ -303,6 +303,11 @@ class Links:
         self.send_command(vehicle, CommandLong(MAV_CMD_SET_MESSAGE_INTERVAL,
                                                (float(message_id), interval_us, 0.0, 0.0, 0.0, 0.0, 0.0)))
 
+    def stop_stream(self, vehicle: int, message_id: int) -> None:
+        """SET_MESSAGE_INTERVAL with interval −1: stop streaming ``message_id``."""
+        self.send_command(vehicle, CommandLong(MAV_CMD_SET_MESSAGE_INTERVAL,
+                                               (float(message_id), -1.0, 0.0, 0.0, 0.0, 0.0, 0.0)))
+
     def request_data_stream(self, vehicle: int, rate_hz: float) -> None:
         """REQUEST_DATA_STREAM(MAV_DATA_STREAM_ALL, ``rate_hz``, start): the older way to ask
         ArduPilot for telemetry, for firmware that ignores SET_MESSAGE_INTERVAL."""

@@ -464,7 +464,8 @@ class Sequencer:
         self._begin_landing(now_s)
 
     def _request_streams(self, vehicle: int, now_s: float) -> None:
-        """The adapter's messages at the control rate; REQUEST_DATA_STREAM as well where the
+        """The adapter's messages at the control rate (with ``telemetry_streams = "needed"`` its
+        other default streams slowed or stopped as it says); REQUEST_DATA_STREAM as well where the
         adapter allows it and SET_MESSAGE_INTERVAL was refused or brought no ATTITUDE."""
         if now_s - self._last_interval_request_s[vehicle] < INTERVAL_REQUEST_PERIOD_S:
             return
@@ -472,6 +473,12 @@ class Sequencer:
         autopilot = self.state.autopilots[vehicle]
         for message_id in autopilot.streamed_messages:
             self.links.request_interval(vehicle, message_id, self.period_s)
+        if self.config.telemetry_streams == "needed":
+            for message_id, rate_hz in autopilot.needed_stream_rates_hz.items():
+                if rate_hz > 0.0:
+                    self.links.request_interval(vehicle, message_id, 1.0 / rate_hz)
+                else:
+                    self.links.stop_stream(vehicle, message_id)
         self._interval_requests[vehicle] += 1
         refused = self.state.events[vehicle].acks.get(MAV_CMD_SET_MESSAGE_INTERVAL) not in (None, 0)
         silent = (self._interval_requests[vehicle] > DATA_STREAM_FALLBACK_REQUESTS
