@@ -56,6 +56,13 @@ def baseline_decode_s(repeats: int = 20000) -> float:
     return (time.perf_counter() - start) / repeats
 
 
+SPEED_OUTSIDE_LOCKSTEP = 1.0
+"""How much faster than real time the simulator runs while nothing streams (connecting, landing).
+At 4, a 100-vehicle fleet's pre-flight telemetry (4 × 263 messages per vehicle and second, more
+than ``fly`` reads) overflowed fly's 4 MiB receive buffer (RcvbufErrors) in 2 of 4 flights on
+2026-12-23, and the link-quality policy rightly refused to fly vehicles losing 55–71 % of their
+frames."""
+
 VEHICLES_PER_PORT = 200
 """Vehicles sharing one supervisor port (system ids are one byte): the simulator's
 ``--vehicles-per-target-port``."""
@@ -159,7 +166,7 @@ def fly(count: int, columns: int, duration_s: float, inner_loop: str, telemetry_
         sim = subprocess.Popen(
             [sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", str(count), "--target-base-port", str(port),
              "--vehicles-per-target-port", str(VEHICLES_PER_PORT), "--gcs-port", "0", "--bind-base-port", str(bind),
-             "--lockstep", "--speed", "4", "--pack-datagrams",
+             "--lockstep", "--speed", f"{SPEED_OUTSIDE_LOCKSTEP:g}", "--pack-datagrams",
              f"--initial-positions={initial_positions(count, columns)}", "--inner-loop", inner_loop],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:

@@ -167,6 +167,35 @@ def tlog_messages(path: Path) -> list[Any]:
     return messages
 
 
+PX4_UNREAD_STREAMS = frozenset({
+    "ATTITUDE_QUATERNION", "GPS_RAW_INT", "VFR_HUD", "ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED", "ALTITUDE",
+    "HIGHRES_IMU", "ODOMETRY", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW", "SCALED_PRESSURE", "ESTIMATOR_STATUS",
+    "VIBRATION",
+})
+"""What ``telemetry_streams = "needed"`` stops on PX4, by name, written out here rather than read
+from the adapter (the built-in vehicle produces the first six)."""
+STREAMS_SETTLED_AFTER_MS = 3000
+"""Vehicle time after a vehicle's first position sample by which the stream requests have taken
+effect (they go out as soon as its heartbeat is heard, and again every 2 s while connecting)."""
+
+
+def stream_rates(messages: list[Any], system_id: int) -> tuple[set[str], dict[str, float]]:
+    """A vehicle's message names in its .tlog ``messages`` before :data:`STREAMS_SETTLED_AFTER_MS`,
+    and after it each name's rate, Hz (its count over the span of LOCAL_POSITION_NED's
+    time_boot_ms)."""
+    own = [m for m in messages if m.get_srcSystem() == system_id and m.get_type() != "BAD_DATA"]
+    first_ms = next(m.time_boot_ms for m in own if m.get_type() == "LOCAL_POSITION_NED")
+    split = next(k for k, m in enumerate(own) if m.get_type() == "LOCAL_POSITION_NED"
+                 and m.time_boot_ms >= first_ms + STREAMS_SETTLED_AFTER_MS)
+    after = own[split:]
+    positions = [m.time_boot_ms for m in after if m.get_type() == "LOCAL_POSITION_NED"]
+    span_s = (positions[-1] - positions[0]) / 1000.0
+    counts: dict[str, int] = {}
+    for message in after:
+        counts[message.get_type()] = counts.get(message.get_type(), 0) + 1
+    return {m.get_type() for m in own[:split]}, {name: count / span_s for name, count in counts.items()}
+
+
 class LinkCutter:
     """A UDP relay between one simulated vehicle and the supervisor that can be cut: link loss.
 

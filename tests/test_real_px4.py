@@ -27,10 +27,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from e2e_flights import PX4_UNREAD_STREAMS, stream_rates, tlog_messages
 from pymavlink import mavutil
 
 from benchmarks.real_px4_formation import CONFIG, PX4_SIH, fly, fly_builtin, start_px4_fleet, stop_px4_fleet
 from ftf_offboard.run_metrics import formation_figures, formation_series
+from ftf_offboard.supervisor.autopilot import NEEDED_GLOBAL_POSITION_RATE_HZ
 
 STEADY_ERROR_BOUND_M = 0.2
 """max‖e_i‖ over the last 10 s of the formation phase, judged from PX4's own telemetry, m
@@ -211,3 +213,28 @@ def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosqu
         tau = np.array([float(r["time_s"]) for r in rows])
         errors = np.array([math.dist((0.0, 0.0, 0.0), [float(r[k]) for k in ("ex_m", "ey_m", "ez_m")]) for r in rows])
         assert errors[tau >= tau[-1] - 10.0].max() < STEADY_ERROR_BOUND_M, (name, errors[tau >= tau[-1] - 10.0].max())
+
+
+def test_needed_telemetry_streams_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:
+    """sitl/px4_sitl_3.toml (20 s of formation) with ``[control] telemetry_streams = "needed"``:
+    each real PX4 stops the thirteen streams the formation does not read (the three fastest,
+    50, 50 and 30 Hz, are seen before the requests take effect) and sends
+    GLOBAL_POSITION_INT at 10 Hz, and the flight still converges, lands and disarms, exit 0
+    (measured on one PX4: 382 messages a second with every stream, 139 with these)."""
+    config = tmp_path / "needed.toml"
+    text = CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 20.0")
+    assert "\n[control]\n" in text
+    config.write_text(text.replace("\n[control]\n", '\n[control]\ntelemetry_streams = "needed"\n', 1))
+    run_dir = tmp_path / "run"
+    child = fly(run_dir, config)
+    assert _finish(child) == 0, child.stderr.read() if child.stderr else ""
+    summary = json.loads((run_dir / "run.json").read_text())
+    for system_id, (name, vehicle) in enumerate(summary["vehicles"].items(), start=1):
+        assert (vehicle["role"], vehicle["armed"]) == ("landed", False), (name, vehicle)
+        before, rates = stream_rates(tlog_messages(run_dir / f"{name}.tlog"), system_id)
+        assert {"ATTITUDE_QUATERNION", "HIGHRES_IMU", "ODOMETRY"} <= before, (name, before)
+        assert not PX4_UNREAD_STREAMS & set(rates), (name, PX4_UNREAD_STREAMS & set(rates))
+        assert abs(rates["GLOBAL_POSITION_INT"] - NEEDED_GLOBAL_POSITION_RATE_HZ) < 2.0, (name, rates)
+    series = formation_series(run_dir)
+    last = series.tau_s >= series.tau_s[-1] - 5.0
+    assert series.worst_error_m[last].max() < STEADY_ERROR_BOUND_M, series.worst_error_m[last].max()

@@ -44,6 +44,13 @@ MSG_VFR_HUD = 74
 MSG_ATTITUDE_TARGET = 83
 MSG_POSITION_TARGET_LOCAL_NED = 85
 MSG_ALTITUDE = 141
+MSG_SCALED_PRESSURE = 29
+MSG_SERVO_OUTPUT_RAW = 36
+MSG_HIGHRES_IMU = 105
+MSG_DISTANCE_SENSOR = 132
+MSG_ESTIMATOR_STATUS = 230
+MSG_VIBRATION = 241
+MSG_ODOMETRY = 331
 NEEDED_GLOBAL_POSITION_RATE_HZ = 10.0
 """GLOBAL_POSITION_INT's rate, Hz, when only the needed telemetry is asked for: it places the
 local origin before the flight and gives the MQTT states (10 Hz) their latitude and longitude."""
@@ -174,14 +181,19 @@ class Px4Autopilot:
     needed_stream_rates_hz = {
         MSG_GLOBAL_POSITION_INT: NEEDED_GLOBAL_POSITION_RATE_HZ,
         MSG_ATTITUDE_QUATERNION: 0.0, MSG_GPS_RAW_INT: 0.0, MSG_VFR_HUD: 0.0, MSG_ATTITUDE_TARGET: 0.0,
-        MSG_POSITION_TARGET_LOCAL_NED: 0.0, MSG_ALTITUDE: 0.0,
+        MSG_POSITION_TARGET_LOCAL_NED: 0.0, MSG_ALTITUDE: 0.0, MSG_HIGHRES_IMU: 0.0, MSG_ODOMETRY: 0.0,
+        MSG_DISTANCE_SENSOR: 0.0, MSG_SERVO_OUTPUT_RAW: 0.0, MSG_SCALED_PRESSURE: 0.0, MSG_ESTIMATOR_STATUS: 0.0,
+        MSG_VIBRATION: 0.0,
     }
-    """PX4 streams ~263 messages a second on its onboard link once ATTITUDE and
-    LOCAL_POSITION_NED come at a 50 Hz control rate (mavlink-px4-surface.md §15); the formation
-    reads ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE and
-    GLOBAL_POSITION_INT. These six others (100 a second) are stopped and GLOBAL_POSITION_INT
-    slowed from 50 to 10 Hz: ~123 a second are left. HOME_POSITION, BATTERY_STATUS and
-    SYSTEM_TIME (2 a second) are kept."""
+    """The formation reads ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE
+    and GLOBAL_POSITION_INT. Real PX4 v1.16 SIH measured on its onboard link with ATTITUDE and
+    LOCAL_POSITION_NED at 50 Hz (2026-12-23): 243 messages a second, of which these thirteen
+    others (ATTITUDE_QUATERNION and HIGHRES_IMU 50 Hz, ODOMETRY 30 Hz, six more at 10 Hz, three
+    at 1 Hz or less) are stopped here and GLOBAL_POSITION_INT slowed from 50 to 10 Hz. Kept: what
+    little the supervisor, a ground station's view of the fleet or PX4 itself relies on
+    (HOME_POSITION, BATTERY_STATUS, SYSTEM_TIME, TIMESYNC, PING, OPEN_DRONE_ID_*, ...). The
+    built-in vehicle streams the first six and answers UNSUPPORTED for the others, which it does
+    not produce."""
     data_stream_fallback = False
     parameters: tuple[str, ...] = ("MPC_THR_HOVER",)
     """MPC_THR_HOVER: the hover thrust PX4's own position controller starts from."""
