@@ -11,7 +11,6 @@ time T* the paper proves but gives no formula for, the time the graph's slowest 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import dataclasses
 import math
 import sys
@@ -19,6 +18,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from ftf_offboard import aio
 from ftf_offboard.margins import (
     graph_eigenvalues,
     linearized_gains,
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         print(line)
     if args.live is None:
         return 0
-    heard = asyncio.run(listen(config, args.live))
+    heard = aio.run(listen(config, args.live))
     for line in live_lines(config, heard, args.live):
         print(line, flush=True)
     problem = unplaced_message(config, heard, args.live)
