@@ -5,12 +5,25 @@ from __future__ import annotations
 import io
 import math
 import os
+import select
 
 from ftf_offboard.supervisor.status import StatusDisplay, VehicleLine
 
 VEHICLES = [VehicleLine("uav1", "commanded", "OFFBOARD", True, 0.02, 5.0),
             VehicleLine("uav2", "lost", "POSCTL", True, 0.73, 4.1),
             VehicleLine("uav3", "waiting", "-", False, math.inf, 0.0)]
+
+
+def _read_all(fd: int, quiet_s: float = 0.5) -> str:
+    """Everything written to the pty so far: one read returns only what its line discipline has
+    passed on yet (on a loaded machine, once, only the first block)."""
+    chunks = []
+    while select.select([fd], [], [], quiet_s)[0]:
+        chunk = os.read(fd, 65536)
+        if not chunk:
+            break
+        chunks.append(chunk)
+    return b"".join(chunks).decode()
 
 
 def test_on_a_terminal_the_block_is_redrawn_in_place() -> None:
@@ -21,7 +34,7 @@ def test_on_a_terminal_the_block_is_redrawn_in_place() -> None:
         display.message("1.00 s: uav2 lost: telemetry 0.73 s old")
         display.update(2.0, "land", None, VEHICLES)
         stream.flush()
-        written = os.read(controller, 65536).decode()
+        written = _read_all(controller)
     os.close(controller)
     assert "\x1b[2K" in written and "\x1b[" in written
     assert "FORMATION" in written and "0.123 m" in written and "uav2 lost" in written
