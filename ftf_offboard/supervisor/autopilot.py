@@ -187,9 +187,10 @@ class Px4Autopilot:
     }
     """The formation reads ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE
     and GLOBAL_POSITION_INT. Real PX4 v1.16 SIH measured on its onboard link with ATTITUDE and
-    LOCAL_POSITION_NED at 50 Hz (2026-12-23): 243 messages a second, of which these thirteen
+    LOCAL_POSITION_NED at 50 Hz (2026-12-23): 382 messages a second, of which these thirteen
     others (ATTITUDE_QUATERNION and HIGHRES_IMU 50 Hz, ODOMETRY 30 Hz, six more at 10 Hz, three
-    at 1 Hz or less) are stopped here and GLOBAL_POSITION_INT slowed from 50 to 10 Hz. Kept: what
+    at 1 Hz or less) are stopped here and GLOBAL_POSITION_INT slowed from 50 to 10 Hz, which
+    leaves 139. Kept: what
     little the supervisor, a ground station's view of the fleet or PX4 itself relies on
     (HOME_POSITION, BATTERY_STATUS, SYSTEM_TIME, TIMESYNC, PING, OPEN_DRONE_ID_*, ...). The
     built-in vehicle streams the first six and answers UNSUPPORTED for the others, which it does
