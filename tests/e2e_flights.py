@@ -10,6 +10,7 @@ import json
 import socket
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -190,9 +191,7 @@ def stream_rates(messages: list[Any], system_id: int) -> tuple[set[str], dict[st
     after = own[split:]
     positions = [m.time_boot_ms for m in after if m.get_type() == "LOCAL_POSITION_NED"]
     span_s = (positions[-1] - positions[0]) / 1000.0
-    counts: dict[str, int] = {}
-    for message in after:
-        counts[message.get_type()] = counts.get(message.get_type(), 0) + 1
+    counts = Counter(m.get_type() for m in after)
     return {m.get_type() for m in own[:split]}, {name: count / span_s for name, count in counts.items()}
 
 

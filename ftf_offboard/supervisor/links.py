@@ -299,14 +299,15 @@ class Links:
 
     def request_interval(self, vehicle: int, message_id: int, interval_s: float) -> None:
         """SET_MESSAGE_INTERVAL: stream ``message_id`` every ``interval_s`` seconds."""
-        interval_us = float(round(interval_s * 1e6))
-        self.send_command(vehicle, CommandLong(MAV_CMD_SET_MESSAGE_INTERVAL,
-                                               (float(message_id), interval_us, 0.0, 0.0, 0.0, 0.0, 0.0)))
+        self._set_message_interval(vehicle, message_id, float(round(interval_s * 1e6)))
 
     def stop_stream(self, vehicle: int, message_id: int) -> None:
         """SET_MESSAGE_INTERVAL with interval −1: stop streaming ``message_id``."""
+        self._set_message_interval(vehicle, message_id, -1.0)
+
+    def _set_message_interval(self, vehicle: int, message_id: int, interval_us: float) -> None:
         self.send_command(vehicle, CommandLong(MAV_CMD_SET_MESSAGE_INTERVAL,
-                                               (float(message_id), -1.0, 0.0, 0.0, 0.0, 0.0, 0.0)))
+                                               (float(message_id), interval_us, 0.0, 0.0, 0.0, 0.0, 0.0)))
 
     def request_data_stream(self, vehicle: int, rate_hz: float) -> None:
         """REQUEST_DATA_STREAM(MAV_DATA_STREAM_ALL, ``rate_hz``, start): the older way to ask
