@@ -24,7 +24,12 @@ arrive, plus up to a tick), and the age above the floor is the *silence* since t
   the wall clock a sample is as old as its arrival, so a steady one-way delay is not visible
   (that would need time synchronisation), only streams slower than the ticks are.
 
-Both judge only vehicles the policy may act on (flying in or waiting for the formation).
+Both judge only vehicles the policy may act on (flying in or waiting for the formation). The
+floor is judged only once the vehicle clock is lined up (``judge_age``): before the sequencer's
+pre-stream has measured how late each vehicle's first sample was (it had waited in a socket's
+queue), that wait reads as old telemetry (seen: a vehicle 0.28 s "old" on a loaded machine was
+left on the ground); :meth:`OutageTracker.restart_age_window` then forgets the floors measured
+against the old offsets.
 """
 
 from __future__ import annotations
@@ -80,9 +85,10 @@ class OutageTracker:
         self.worst_mean_age_s = 0.0
         self.age_degraded = False
 
-    def update(self, now_s: float, age_s: float, flying: bool) -> list[tuple[str, bool]]:
+    def update(self, now_s: float, age_s: float, flying: bool, judge_age: bool = True) -> list[tuple[str, bool]]:
         """Advance to ``now_s`` with the vehicle's telemetry age ``age_s`` (inf before its first
-        sample); ``flying``: whether the policy may act on it. Returns (event text, land?) pairs."""
+        sample); ``flying``: whether the policy may act on it; ``judge_age``: whether the floor
+        means anything yet (module docstring). Returns (event text, land?) pairs."""
         if not math.isfinite(age_s):
             self._previous = None
             return []
@@ -91,8 +97,17 @@ class OutageTracker:
         if previous is None or age_s < previous[1] + (now_s - previous[0]) - _ARRIVAL_TOLERANCE_S:
             self.floor_s = age_s
         findings = self._outage(now_s, age_s - self.floor_s, flying)
-        findings += self._age(now_s, self.floor_s, flying)
+        findings += self._age(now_s, self.floor_s, flying and judge_age)
         return findings
+
+    def restart_age_window(self) -> None:
+        """Forget the floors seen so far (the vehicle clock has just been lined up): the mean and
+        its worst are measured afresh from the next update."""
+        self._floors.clear()
+        self._floor_sum_s = 0.0
+        self._first_s = None
+        self.mean_age_s = None
+        self.worst_mean_age_s = 0.0
 
     def _outage(self, now_s: float, silence_s: float, flying: bool) -> list[tuple[str, bool]]:
         policy = self.policy

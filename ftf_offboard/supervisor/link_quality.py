@@ -200,18 +200,22 @@ class LinkQualityMonitor:
         self._degraded = np.zeros(count, dtype=bool)
         self._landed = np.zeros(count, dtype=bool)
         self._warnings = np.zeros(count, dtype=np.int64)
+        self._clock_lined_up = False
+        """Whether :meth:`apply` has seen the sequence past its pre-stream."""
 
-    def update(self, now_s: float, ages_s: np.ndarray, flying: list[bool]) -> list[Finding]:
+    def update(self, now_s: float, ages_s: np.ndarray, flying: list[bool], judge_ages: bool = True) -> list[Finding]:
         """Advance the windows to ``now_s`` (clock time); ``ages_s``: each vehicle's telemetry
-        age; ``flying``: whether the policy may act on it (commanded or waiting). Returns the
-        findings of this update (usually none)."""
+        age; ``flying``: whether the policy may act on it (commanded or waiting);
+        ``judge_ages``: whether the vehicle clock is lined up, so that old telemetry means an old
+        link (:mod:`~ftf_offboard.supervisor.link_outages`). Returns the findings of this update
+        (usually none)."""
         policy = self.policy
         ages = np.asarray(ages_s, dtype=float)
         finite = np.isfinite(ages)
         self._worst_age_s[finite] = np.maximum(self._worst_age_s[finite], ages[finite])
         findings: list[Finding] = []
         for i, outages in enumerate(self._outages):
-            for text, land in outages.update(now_s, float(ages[i]), flying[i]):
+            for text, land in outages.update(now_s, float(ages[i]), flying[i], judge_ages):
                 if not land:
                     findings.append(Finding(i, text))
                 elif not self._landed[i]:
@@ -255,11 +259,18 @@ class LinkQualityMonitor:
         return findings
 
     def apply(self, now_s: float, ages_s: np.ndarray, sequencer: Sequencer) -> list[Finding]:
-        """:meth:`update`, its findings made events and leave requests of ``sequencer``."""
-        from ftf_offboard.supervisor.sequencer import Role  # noqa: PLC0415 - avoids an import cycle
+        """:meth:`update`, its findings made events and leave requests of ``sequencer``. Old
+        telemetry is judged from the first tick after the pre-stream, whose end lines up the
+        vehicle clock; the floors measured before it are forgotten then."""
+        from ftf_offboard.supervisor.sequencer import Phase, Role  # noqa: PLC0415 - avoids an import cycle
 
         flying = [track.role in (Role.COMMANDED, Role.WAITING) for track in sequencer.tracks]
-        findings = self.update(now_s, ages_s, flying)
+        clock_lined_up = sequencer.phase not in (Phase.CONNECT, Phase.STREAM)
+        if clock_lined_up and not self._clock_lined_up:
+            for outages in self._outages:
+                outages.restart_age_window()
+        self._clock_lined_up = clock_lined_up
+        findings = self.update(now_s, ages_s, flying, clock_lined_up)
         for finding in findings:
             sequencer.report(f"link quality: {finding.text}", now_s)
             if finding.land:

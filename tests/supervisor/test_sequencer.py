@@ -23,6 +23,7 @@ from ftf_offboard.mavlink.px4 import Px4Mode, px4_base_mode
 from ftf_offboard.ports import LOOPBACK, free_udp_port_block
 from ftf_offboard.supervisor.autopilot import Px4Autopilot
 from ftf_offboard.supervisor.clock import VehicleClock
+from ftf_offboard.supervisor.link_quality import LinkQualityMonitor, policy_of
 from ftf_offboard.supervisor.links import Links
 from ftf_offboard.supervisor.sequencer import Phase, Sequencer
 from ftf_offboard.supervisor.state import FleetState
@@ -213,6 +214,48 @@ def test_a_vehicle_whose_telemetry_goes_stale_leaves_the_formation_as_lost(tmp_p
         assert _roles(sequencer) == ["commanded", "lost", "commanded"]
         assert sequencer.tracks[1].reason.startswith("telemetry 0.55 s old")
         assert 1 not in plan.vehicles.tolist() and sequencer.phase is Phase.FORMATION
+
+    _run(tmp_path, check)
+
+
+def test_a_first_sample_that_waited_in_a_queue_is_lined_up_not_landed_as_old_telemetry(tmp_path: Path) -> None:
+    # The vehicles share one time. uav1's first sample is mapped to clock 0 when it arrives,
+    # while the others' first samples, read at clock 0 too, had waited 0.28 s in their sockets'
+    # queues: each later sample of uav1 reads 0.28 s older than the others' until the
+    # pre-stream lines the clock up (seen on a loaded machine, where the link-age rule left
+    # uav1 on the ground). Once lined up, telemetry that really is old is still landed.
+    late_s = 0.28
+
+    def check(fleet: Fleet, links: Links) -> None:
+        config = fleet.config
+        monitor = LinkQualityMonitor(links.sequences(), [v.name for v in config.vehicles], policy_of(config.failsafe))
+        for i in range(3):
+            fleet.heartbeat(i, Px4Mode.AUTO_LOITER, armed=False)
+            fleet.hover_thrust(i)
+        fleet.sample(1, 0.0)
+        fleet.sample(2, 0.0)
+        fleet.sample(0, late_s)
+        sequencer = Sequencer(config, fleet.state, links)
+
+        def tick(t: float, uav1_delay_s: float) -> None:
+            fleet.sample(1, t)
+            fleet.sample(2, t)
+            fleet.sample(0, t - uav1_delay_s)
+            monitor.apply(t, fleet.state.link_age_s(t), sequencer)
+            sequencer.step(t)
+
+        for k in range(15, 140):  # from 0.3 s: uav1's samples are newer than its first
+            tick(0.02 * k, 0.0)
+        assert sequencer.phase not in (Phase.CONNECT, Phase.STREAM), sequencer.record.events
+        assert _roles(sequencer) == ["commanded"] * 3, sequencer.record.events
+        assert any(e.endswith("vehicle clock: lined up the vehicles late by every pre-stream tick (uav1 0.28 s)")
+                   for e in sequencer.record.events), sequencer.record.events
+        assert not any("link quality" in e for e in sequencer.record.events), sequencer.record.events
+        assert monitor.summary()["vehicles"]["uav1"]["worst_window_mean_age_s"] < 0.03
+        for k in range(140, 200):
+            tick(0.02 * k, 0.3)
+        assert sequencer.tracks[0].role.value == "idle"
+        assert sequencer.tracks[0].reason.startswith("link quality: link telemetry 0.25 s old on average"), sequencer.tracks[0].reason
 
     _run(tmp_path, check)
 
