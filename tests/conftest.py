@@ -7,12 +7,15 @@ ports found free here, so two runs on one machine cannot cross.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Callable, Iterator, Sequence
+import tempfile
+from collections.abc import Callable, Generator, Iterator, Sequence
+from pathlib import Path
 
 import pytest
 
@@ -48,8 +51,79 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.xdist_group("real_autopilots"))
 
 
+def _is_real_autopilot_test(item: pytest.Item | None) -> bool:
+    return item is not None and any(item.get_closest_marker(marker) for marker in REAL_AUTOPILOT_MARKERS)
+
+
+class MachineShare:
+    """The machine shared between this run's pytest-xdist workers: a real-autopilot test has it
+    to itself, every other test shares it with the other workers' ordinary tests.
+
+    Real PX4 and ArduPilot SITL run in real time with their own inner loops on this machine's
+    CPUs: when the other worker's CPU-bound tests starve them (2 cores, 3 SITL instances,
+    3 agents), it is the autopilot's own attitude and estimator loops that miss their deadlines,
+    which no offboard controller can make up for (measured: SIGSTOPping PX4 40 ms in 80 left a
+    formation of agents 0.8 m off; SIGSTOPping only the agents, 0.2 m). So a real-autopilot
+    test waits for the other worker's current test to end, and the other worker waits for the
+    real-autopilot tests to end. Two flock(2) files in the system's temporary directory, named
+    by the run's id, so two runs on one machine do not wait for each other: a *gate* the
+    exclusive holder keeps (so waiting ordinary tests cannot overtake it) and a *room* held
+    shared by ordinary tests and exclusively by real-autopilot ones.
+    """
+
+    def __init__(self, run_id: str) -> None:
+        directory = Path(tempfile.gettempdir())
+        self._gate = open(directory / f"ftf-offboard-tests-{run_id}.gate", "a+")  # noqa: SIM115 - held for the run
+        self._room = open(directory / f"ftf-offboard-tests-{run_id}.room", "a+")  # noqa: SIM115 - held for the run
+        self.exclusive = False
+
+    def enter(self, exclusive: bool) -> None:
+        """Wait for the machine: alone (``exclusive``) or shared with ordinary tests."""
+        if exclusive:
+            fcntl.flock(self._gate, fcntl.LOCK_EX)
+            fcntl.flock(self._room, fcntl.LOCK_EX)
+        else:
+            fcntl.flock(self._gate, fcntl.LOCK_EX)
+            fcntl.flock(self._gate, fcntl.LOCK_UN)
+            fcntl.flock(self._room, fcntl.LOCK_SH)
+        self.exclusive = exclusive
+
+    def leave(self) -> None:
+        """Let the other workers in."""
+        fcntl.flock(self._room, fcntl.LOCK_UN)
+        if self.exclusive:
+            fcntl.flock(self._gate, fcntl.LOCK_UN)
+        self.exclusive = False
+
+
+_MACHINE_SHARE: MachineShare | None = None
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Generator[None, None, None]:
+    """Around each test (outside pytest-timeout's timer, so waiting is not the test's time):
+    take the machine (:class:`MachineShare`), alone for a real-autopilot test, and keep it alone
+    while the next test in this worker is one too. Only under pytest-xdist (its workers carry
+    the run's id); a run in one process has nobody to share with."""
+    global _MACHINE_SHARE
+    run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if run_id is None:
+        yield
+        return
+    if _MACHINE_SHARE is None:
+        _MACHINE_SHARE = MachineShare(run_id)
+    exclusive = _is_real_autopilot_test(item)
+    if not (exclusive and _MACHINE_SHARE.exclusive):
+        _MACHINE_SHARE.enter(exclusive)
+    try:
+        yield
+    finally:
+        if not (exclusive and _is_real_autopilot_test(nextitem)):
+            _MACHINE_SHARE.leave()
+
+
 @pytest.fixture
-def udp_ports() -> "type[free_udp_port_block]":
+def udp_ports() -> type[free_udp_port_block]:
     """:func:`ftf_offboard.ports.free_udp_port_block`, as a fixture."""
     return free_udp_port_block  # type: ignore[return-value]
 
@@ -64,7 +138,7 @@ class ChildProcesses:
         """Start ``argv`` in its own process group, text-mode pipes for stdout and stderr."""
         kwargs.setdefault("stdout", subprocess.PIPE)
         kwargs.setdefault("stderr", subprocess.PIPE)
-        child = subprocess.Popen(  # noqa: S603 - the tests' own commands
+        child = subprocess.Popen(
             list(argv), text=True, start_new_session=True, **kwargs  # type: ignore[arg-type]
         )
         self._children.append(child)
@@ -156,7 +230,7 @@ def start_mosquitto_with_config(children: ChildProcesses, directory: str,
 
 
 @pytest.fixture
-def mosquitto_broker(tmp_path: "os.PathLike[str]", children: ChildProcesses) -> tuple[str, int]:
+def mosquitto_broker(tmp_path: os.PathLike[str], children: ChildProcesses) -> tuple[str, int]:
     """A real mosquitto broker on a free port of 127.0.0.1, stopped after the test."""
     host, port, _ = start_mosquitto(children, os.fspath(tmp_path))
     return host, port
