@@ -18,9 +18,11 @@ import csv
 import json
 import math
 import os
+import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -43,6 +45,13 @@ PAIRWISE_BOUND_M = 0.15
 CONVERGENCE_BOUND_M = 0.25
 """max‖e_i‖ the formation must be within 20 s after it starts, m (issue 11's figure; measured:
 below 0.3 m from 5.7–6.1 s on)."""
+STARVED_STEADY_ERROR_BOUND_M = 0.25
+"""max‖e_i‖ over the last 10 s of a formation whose supervisor is stopped 20–60 ms of every
+80 ms, m (measured 0.16 m, and 0.23 m at worst over any 5 s after the first 20 s)."""
+STARVED_STOP_S = (0.02, 0.06)
+"""Range of each SIGSTOP of the starved supervisor, s (uniform, seeded)."""
+STARVED_PERIOD_S = 0.08
+"""One SIGSTOP per this period, s: the supervisor runs about half the time."""
 PX4_OFFBOARD_MAIN_MODE = 6
 """PX4's custom main mode of OFFBOARD (px4_custom_mode.h)."""
 
@@ -131,6 +140,57 @@ def test_formation_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:
     assert real.first_below_s is not None and builtin.first_below_s is not None, (real, builtin)
     assert abs(builtin.first_below_s - real.first_below_s) <= 0.25 * real.first_below_s, (builtin, real)
     assert 0.5 <= builtin.residual_m / real.residual_m <= 2.0, (builtin, real)
+
+
+def _starve(child: subprocess.Popen[str], stop: threading.Event) -> None:
+    """SIGSTOP ``child`` for :data:`STARVED_STOP_S` of every :data:`STARVED_PERIOD_S` until
+    ``stop`` is set or it exits, as a machine whose other work takes the CPU would; it always
+    ends with the child continued."""
+    pattern = random.Random(11)
+    try:
+        while not stop.is_set() and child.poll() is None:
+            os.kill(child.pid, signal.SIGSTOP)
+            pause_s = pattern.uniform(*STARVED_STOP_S)
+            time.sleep(pause_s)
+            os.kill(child.pid, signal.SIGCONT)
+            time.sleep(STARVED_PERIOD_S - pause_s)
+    except ProcessLookupError:
+        return
+    finally:
+        if child.poll() is None:
+            os.kill(child.pid, signal.SIGCONT)
+
+
+def test_a_starved_supervisor_still_flies_the_formation_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:
+    """sitl/px4_sitl_3.toml (40 s of formation) on the wall clock, the supervisor stopped
+    20–60 ms of every 80 ms from the formation start to the end, as on a machine whose other
+    work takes half the CPU: it ticks at about 35 Hz with gaps of up to 80 ms, and still
+    converges, holds the formation, lands every vehicle and exits 0, with no monitor finding."""
+    config = tmp_path / "starved.toml"
+    config.write_text(CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 40.0"))
+    run_dir = tmp_path / "run"
+    child = fly(run_dir, config)
+    stop = threading.Event()
+    starver = threading.Thread(target=_starve, args=(child, stop), daemon=True)
+    try:
+        _wait_for_formation(run_dir, child, 0.0)
+        starver.start()
+        assert _finish(child) == 0, child.stderr.read() if child.stderr else ""
+    finally:
+        stop.set()
+        if starver.is_alive():
+            starver.join(timeout=5)
+    summary = json.loads((run_dir / "run.json").read_text())
+    assert {v["role"] for v in summary["vehicles"].values()} == {"landed"}, summary["vehicles"]
+    assert all(v["armed"] is False for v in summary["vehicles"].values())
+    assert summary["convergence_monitor"]["findings"] == []
+    series = formation_series(run_dir)
+    tau, worst = series.tau_s, series.worst_error_m
+    gaps_s = np.diff(tau[tau >= 2.0])
+    assert np.percentile(gaps_s, 99) > 0.05, "the supervisor was not starved"
+    assert worst[(tau >= 19.0) & (tau <= 21.0)].min() < CONVERGENCE_BOUND_M
+    assert worst[tau >= 20.0].max() < CONVERGENCE_BOUND_M + STARVED_STEADY_ERROR_BOUND_M
+    assert worst[tau >= tau[-1] - 10.0].max() < STARVED_STEADY_ERROR_BOUND_M, worst[tau >= tau[-1] - 10.0].max()
 
 
 def _heartbeat_modes(port: int, seconds: float) -> list[int]:
