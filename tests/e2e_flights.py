@@ -7,7 +7,11 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import random
+import signal
 import socket
+import subprocess
 import threading
 import time
 from collections import Counter
@@ -26,6 +30,10 @@ SPEED_OUTSIDE_LOCKSTEP = 4
 real time; the supervisor's vehicle clock follows it."""
 WAIT_LIMIT_S = 200.0
 """Guard against a hung child: how long a test waits for a log condition before failing."""
+STARVED_STOP_S = (0.02, 0.06)
+"""Range of each SIGSTOP of a starved process, s (uniform, seeded)."""
+STARVED_PERIOD_S = 0.08
+"""One SIGSTOP per this period, s: a starved process runs about half the time."""
 
 
 def write_config(directory: Path, target_base_port: int, *, duration_s: float, leader_altitude_m: float = 5.0,
@@ -111,6 +119,25 @@ def start_simulator(children: Any, target_base_port: int, bind_base_port: int, *
 def start_flight(children: Any, config: Path, run_dir: Path) -> Any:
     """``ftf-offboard fly CONFIG --clock vehicle --out RUN_DIR --quiet`` as a child."""
     return children.ftf_offboard("fly", str(config), "--clock", "vehicle", "--out", str(run_dir), "--quiet")
+
+
+def starve(child: subprocess.Popen[str], stop: threading.Event) -> None:
+    """SIGSTOP ``child`` for :data:`STARVED_STOP_S` of every :data:`STARVED_PERIOD_S` until
+    ``stop`` is set or it exits, as a machine whose other work takes the CPU would; it always
+    ends with the child continued."""
+    pattern = random.Random(11)
+    try:
+        while not stop.is_set() and child.poll() is None:
+            os.kill(child.pid, signal.SIGSTOP)
+            pause_s = pattern.uniform(*STARVED_STOP_S)
+            time.sleep(pause_s)
+            os.kill(child.pid, signal.SIGCONT)
+            time.sleep(STARVED_PERIOD_S - pause_s)
+    except ProcessLookupError:
+        return
+    finally:
+        if child.poll() is None:
+            os.kill(child.pid, signal.SIGCONT)
 
 
 def csv_rows(run_dir: Path) -> list[dict[str, str]]:

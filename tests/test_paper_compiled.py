@@ -23,13 +23,20 @@ TOLERANCE = {"rtol": 1e-9, "atol": 1e-9}
 were written on); the tolerance leaves room for a libm that rounds one call differently."""
 
 
-def assert_same_run(got: ClosedLoopResult, expected: ClosedLoopResult) -> None:
+DIVERGING_TOLERANCE = {"rtol": 1e-7, "atol": 1e-9}
+"""For a loop that diverges: it amplifies one differently rounded operation by its own growth
+rate (measured: 1.5e-9 relative at −95 m/s, 0.35 s before the divergence, on an AVX-512 AMD
+EPYC, where the other runs agree to 1e-9)."""
+
+
+def assert_same_run(got: ClosedLoopResult, expected: ClosedLoopResult,
+                    tolerance: dict[str, float] = TOLERANCE) -> None:
     assert got.diverged_at_s == expected.diverged_at_s
     for field in dataclasses.fields(ClosedLoopResult):
         value = getattr(expected, field.name)
         if isinstance(value, np.ndarray):
             np.testing.assert_allclose(getattr(got, field.name), value, equal_nan=True,
-                                       err_msg=field.name, **TOLERANCE)
+                                       err_msg=field.name, **tolerance)
 
 
 def both_engines(**arguments: object) -> tuple[ClosedLoopResult, ClosedLoopResult]:
@@ -61,7 +68,7 @@ def test_literal_loop_without_limits_diverges_at_the_same_step() -> None:
         compiled, reference = both_engines(limits=None, duration_s=4.0, dt_s=5e-4,
                                            record_every=2)
     assert reference.diverged_at_s is not None
-    assert_same_run(compiled, reference)
+    assert_same_run(compiled, reference, DIVERGING_TOLERANCE)
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)

@@ -18,7 +18,6 @@ import csv
 import json
 import math
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -29,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_flights import PX4_UNREAD_STREAMS, stream_rates, tlog_messages
+from e2e_flights import PX4_UNREAD_STREAMS, starve, stream_rates, tlog_messages
 from pymavlink import mavutil
 
 from benchmarks.real_px4_formation import CONFIG, PX4_SIH, fly, fly_builtin, start_px4_fleet, stop_px4_fleet
@@ -48,10 +47,6 @@ below 0.3 m from 5.7–6.1 s on)."""
 STARVED_STEADY_ERROR_BOUND_M = 0.25
 """max‖e_i‖ over the last 10 s of a formation whose supervisor is stopped 20–60 ms of every
 80 ms, m (measured 0.16 m, and 0.23 m at worst over any 5 s after the first 20 s)."""
-STARVED_STOP_S = (0.02, 0.06)
-"""Range of each SIGSTOP of the starved supervisor, s (uniform, seeded)."""
-STARVED_PERIOD_S = 0.08
-"""One SIGSTOP per this period, s: the supervisor runs about half the time."""
 PX4_OFFBOARD_MAIN_MODE = 6
 """PX4's custom main mode of OFFBOARD (px4_custom_mode.h)."""
 
@@ -142,25 +137,6 @@ def test_formation_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:
     assert 0.5 <= builtin.residual_m / real.residual_m <= 2.0, (builtin, real)
 
 
-def _starve(child: subprocess.Popen[str], stop: threading.Event) -> None:
-    """SIGSTOP ``child`` for :data:`STARVED_STOP_S` of every :data:`STARVED_PERIOD_S` until
-    ``stop`` is set or it exits, as a machine whose other work takes the CPU would; it always
-    ends with the child continued."""
-    pattern = random.Random(11)
-    try:
-        while not stop.is_set() and child.poll() is None:
-            os.kill(child.pid, signal.SIGSTOP)
-            pause_s = pattern.uniform(*STARVED_STOP_S)
-            time.sleep(pause_s)
-            os.kill(child.pid, signal.SIGCONT)
-            time.sleep(STARVED_PERIOD_S - pause_s)
-    except ProcessLookupError:
-        return
-    finally:
-        if child.poll() is None:
-            os.kill(child.pid, signal.SIGCONT)
-
-
 def test_a_starved_supervisor_still_flies_the_formation_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:
     """sitl/px4_sitl_3.toml (40 s of formation) on the wall clock, the supervisor stopped
     20–60 ms of every 80 ms from the formation start to the end, as on a machine whose other
@@ -171,7 +147,7 @@ def test_a_starved_supervisor_still_flies_the_formation_on_real_px4(px4_fleet: P
     run_dir = tmp_path / "run"
     child = fly(run_dir, config)
     stop = threading.Event()
-    starver = threading.Thread(target=_starve, args=(child, stop), daemon=True)
+    starver = threading.Thread(target=starve, args=(child, stop), daemon=True)
     try:
         _wait_for_formation(run_dir, child, 0.0)
         starver.start()

@@ -1,0 +1,67 @@
+"""A flight must not depend on the machine being idle (issue 11): the two-terminal run of the
+docs (``sim`` in real time with PX4's inner loop, ``fly`` on the wall clock, the config of
+``sitl/px4_sitl_3.toml``) with ``fly`` SIGSTOPped 20–60 ms of every 80 ms from the formation
+start to the end, as a machine whose other work takes half the CPU deschedules it. The same
+flight on real PX4 is ``tests/test_real_px4.py::test_a_starved_supervisor_still_flies_the_formation_on_real_px4``.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from e2e_flights import starve, wait_for_rows
+
+from ftf_offboard.ports import free_udp_port_block
+from ftf_offboard.run_metrics import formation_series
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+HOMES_ENU = "0,0,0;3,0,0;6,0,0"
+"""The three vehicles' homes, 3 m apart as the real-PX4 fleet's."""
+FORMATION_S = 25.0
+STARVED_STEADY_ERROR_BOUND_M = 0.15
+"""max‖e_i‖ over the last 10 s of the starved formation, m (measured 0.090 m at 34 Hz ticks with
+gaps to 75 ms; the same flight not starved, 0.032 m at 50 Hz)."""
+
+
+def _config(directory: Path, vehicle_ports: int) -> Path:
+    text = (REPO_ROOT / "sitl" / "px4_sitl_3.toml").read_text()
+    for i in range(3):
+        text = text.replace(f"udpin://0.0.0.0:{14540 + i}", f"udpin://127.0.0.1:{vehicle_ports + i}")
+    text = text.replace("duration_s = 60.0", f"duration_s = {FORMATION_S}")
+    path = directory / "starved.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_starved_supervisor_still_flies_the_formation_on_the_wall_clock(children: Any, tmp_path: Path) -> None:
+    vehicle_ports = free_udp_port_block(3)
+    bind_ports = free_udp_port_block(3, avoid=range(vehicle_ports, vehicle_ports + 3))
+    sim = children.ftf_offboard("sim", "--count", "3", "--target-base-port", str(vehicle_ports), "--bind-base-port",
+                                str(bind_ports), "--gcs-port", "0", f"--initial-positions={HOMES_ENU}",
+                                "--inner-loop", "px4")
+    assert sim.stdout.readline().startswith("ready:"), sim.stderr.read() if sim.poll() is not None else ""
+    run_dir = tmp_path / "run"
+    flight = children.ftf_offboard("fly", str(_config(tmp_path, vehicle_ports)), "--clock", "wall",
+                                   "--out", str(run_dir), "--quiet")
+    wait_for_rows(run_dir, lambda rows: any(r["phase"] == "formation" for r in rows), flight)
+    stop = threading.Event()
+    starver = threading.Thread(target=starve, args=(flight, stop), daemon=True)
+    starver.start()
+    try:
+        _, stderr = flight.communicate(timeout=300)
+    finally:
+        stop.set()
+        starver.join(timeout=5)
+    assert flight.returncode == 0, stderr
+    summary = json.loads((run_dir / "run.json").read_text())
+    assert {v["role"] for v in summary["vehicles"].values()} == {"landed"}, summary["vehicles"]
+    assert all(v["armed"] is False for v in summary["vehicles"].values())
+    assert summary["convergence_monitor"]["findings"] == []
+    series = formation_series(run_dir)
+    tau, worst = series.tau_s, series.worst_error_m
+    assert np.percentile(np.diff(tau[tau >= 2.0]), 99) > 0.05, "the supervisor was not starved"
+    assert worst[tau >= tau[-1] - 10.0].max() < STARVED_STEADY_ERROR_BOUND_M, worst[tau >= tau[-1] - 10.0].max()
