@@ -22,9 +22,10 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 HOMES_ENU = "0,0,0;3,0,0;6,0,0"
 """The three vehicles' homes, 3 m apart as the real-PX4 fleet's."""
 FORMATION_S = 25.0
-STARVED_STEADY_ERROR_BOUND_M = 0.15
-"""max‖e_i‖ over the last 10 s of the starved formation, m (measured 0.090 m at 34 Hz ticks with
-gaps to 75 ms; the same flight not starved, 0.032 m at 50 Hz)."""
+STARVED_STEADY_ERROR_BOUND_M = 0.2
+"""max‖e_i‖ over the last 10 s of the starved formation, m (measured 0.084–0.140 m in four flights
+at 34 Hz ticks with gaps to 80 ms; not starved 0.032–0.040 m at 50 Hz; starved without the
+translational observer 0.257 m)."""
 
 
 def _config(directory: Path, vehicle_ports: int) -> Path:
