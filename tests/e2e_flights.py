@@ -19,7 +19,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymavlink import mavutil
+
+from ftf_offboard.run_metrics import FormationSeries, formation_series
 
 SECTION4 = Path(__file__).resolve().parents[1] / "ftf_offboard" / "data" / "section4.toml"
 INITIAL_POSITIONS = "-5,2,1;2,-4,0;1,3,0"
@@ -138,6 +141,33 @@ def starve(child: subprocess.Popen[str], stop: threading.Event) -> None:
     finally:
         if child.poll() is None:
             os.kill(child.pid, signal.SIGCONT)
+
+
+def fly_starved(child: subprocess.Popen[str], timeout_s: float = 300.0) -> tuple[int, str]:
+    """Starve ``child`` (:func:`starve`) from now until it exits; its exit code and stderr.
+    It is always continued, and killed by the caller's fixture if it outlives ``timeout_s``."""
+    stop = threading.Event()
+    starver = threading.Thread(target=starve, args=(child, stop), daemon=True)
+    starver.start()
+    try:
+        _, stderr = child.communicate(timeout=timeout_s)
+    finally:
+        stop.set()
+        starver.join(timeout=5)
+    return child.returncode, stderr
+
+
+def starved_flight_landed(run_dir: Path) -> FormationSeries:
+    """Assert a starved flight landed every vehicle disarmed with no convergence-monitor finding
+    and really was starved (tick gaps above 50 ms at the 99th percentile of its formation);
+    return its formation series."""
+    summary = json.loads((run_dir / "run.json").read_text())
+    assert {v["role"] for v in summary["vehicles"].values()} == {"landed"}, summary["vehicles"]
+    assert all(v["armed"] is False for v in summary["vehicles"].values())
+    assert summary["convergence_monitor"]["findings"] == []
+    series = formation_series(run_dir)
+    assert np.percentile(np.diff(series.tau_s[series.tau_s >= 2.0]), 99) > 0.05, "the supervisor was not starved"
+    return series
 
 
 def csv_rows(run_dir: Path) -> list[dict[str, str]]:

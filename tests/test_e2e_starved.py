@@ -7,16 +7,12 @@ flight on real PX4 is ``tests/test_real_px4.py::test_a_starved_supervisor_still_
 
 from __future__ import annotations
 
-import json
-import threading
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from e2e_flights import starve, wait_for_rows
+from e2e_flights import fly_starved, starved_flight_landed, wait_for_rows
 
 from ftf_offboard.ports import free_udp_port_block
-from ftf_offboard.run_metrics import formation_series
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 HOMES_ENU = "0,0,0;3,0,0;6,0,0"
@@ -49,20 +45,8 @@ def test_a_starved_supervisor_still_flies_the_formation_on_the_wall_clock(childr
     flight = children.ftf_offboard("fly", str(_config(tmp_path, vehicle_ports)), "--clock", "wall",
                                    "--out", str(run_dir), "--quiet")
     wait_for_rows(run_dir, lambda rows: any(r["phase"] == "formation" for r in rows), flight)
-    stop = threading.Event()
-    starver = threading.Thread(target=starve, args=(flight, stop), daemon=True)
-    starver.start()
-    try:
-        _, stderr = flight.communicate(timeout=300)
-    finally:
-        stop.set()
-        starver.join(timeout=5)
-    assert flight.returncode == 0, stderr
-    summary = json.loads((run_dir / "run.json").read_text())
-    assert {v["role"] for v in summary["vehicles"].values()} == {"landed"}, summary["vehicles"]
-    assert all(v["armed"] is False for v in summary["vehicles"].values())
-    assert summary["convergence_monitor"]["findings"] == []
-    series = formation_series(run_dir)
+    code, stderr = fly_starved(flight)
+    assert code == 0, stderr
+    series = starved_flight_landed(run_dir)
     tau, worst = series.tau_s, series.worst_error_m
-    assert np.percentile(np.diff(tau[tau >= 2.0]), 99) > 0.05, "the supervisor was not starved"
     assert worst[tau >= tau[-1] - 10.0].max() < STARVED_STEADY_ERROR_BOUND_M, worst[tau >= tau[-1] - 10.0].max()

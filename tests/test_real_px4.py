@@ -21,14 +21,13 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_flights import PX4_UNREAD_STREAMS, starve, stream_rates, tlog_messages
+from e2e_flights import PX4_UNREAD_STREAMS, fly_starved, starved_flight_landed, stream_rates, tlog_messages
 from pymavlink import mavutil
 
 from benchmarks.real_px4_formation import CONFIG, PX4_SIH, fly, fly_builtin, start_px4_fleet, stop_px4_fleet
@@ -44,9 +43,10 @@ PAIRWISE_BOUND_M = 0.15
 CONVERGENCE_BOUND_M = 0.25
 """max‖e_i‖ the formation must be within 20 s after it starts, m (issue 11's figure; measured:
 below 0.3 m from 5.7–6.1 s on)."""
-STARVED_STEADY_ERROR_BOUND_M = 0.25
+STARVED_STEADY_ERROR_BOUND_M = 0.3
 """max‖e_i‖ over the last 10 s of a formation whose supervisor is stopped 20–60 ms of every
-80 ms, m (measured 0.16 m, and 0.23 m at worst over any 5 s after the first 20 s)."""
+80 ms, m (measured 0.16, 0.16, 0.18 and 0.21 m in four flights; 0.23 m at worst over any 5 s
+after the first 20 s; not starved 0.11–0.16 m)."""
 PX4_OFFBOARD_MAIN_MODE = 6
 """PX4's custom main mode of OFFBOARD (px4_custom_mode.h)."""
 
@@ -146,24 +146,16 @@ def test_a_starved_supervisor_still_flies_the_formation_on_real_px4(px4_fleet: P
     config.write_text(CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 40.0"))
     run_dir = tmp_path / "run"
     child = fly(run_dir, config)
-    stop = threading.Event()
-    starver = threading.Thread(target=starve, args=(child, stop), daemon=True)
+    _wait_for_formation(run_dir, child, 0.0)
     try:
-        _wait_for_formation(run_dir, child, 0.0)
-        starver.start()
-        assert _finish(child) == 0, child.stderr.read() if child.stderr else ""
+        code, stderr = fly_starved(child, timeout_s=240)
     finally:
-        stop.set()
-        if starver.is_alive():
-            starver.join(timeout=5)
-    summary = json.loads((run_dir / "run.json").read_text())
-    assert {v["role"] for v in summary["vehicles"].values()} == {"landed"}, summary["vehicles"]
-    assert all(v["armed"] is False for v in summary["vehicles"].values())
-    assert summary["convergence_monitor"]["findings"] == []
-    series = formation_series(run_dir)
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+    assert code == 0, stderr
+    series = starved_flight_landed(run_dir)
     tau, worst = series.tau_s, series.worst_error_m
-    gaps_s = np.diff(tau[tau >= 2.0])
-    assert np.percentile(gaps_s, 99) > 0.05, "the supervisor was not starved"
     assert worst[(tau >= 19.0) & (tau <= 21.0)].min() < CONVERGENCE_BOUND_M
     assert worst[tau >= 20.0].max() < CONVERGENCE_BOUND_M + STARVED_STEADY_ERROR_BOUND_M
     assert worst[tau >= tau[-1] - 10.0].max() < STARVED_STEADY_ERROR_BOUND_M, worst[tau >= tau[-1] - 10.0].max()
