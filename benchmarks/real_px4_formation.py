@@ -67,17 +67,22 @@ def fly(run_dir: Path, config: Path = CONFIG, *extra: str) -> subprocess.Popen[s
                             start_new_session=True)
 
 
+def on_local_ports(config_text: str, vehicle_ports: int) -> str:
+    """A three-vehicle PX4 config's text with vehicle i on udpin 127.0.0.1:``vehicle_ports`` + i
+    instead of PX4's fixed 0.0.0.0:14540 + i (for built-in vehicles on a test's free ports)."""
+    for i in range(3):
+        config_text = config_text.replace(f"udpin://0.0.0.0:{14540 + i}", f"udpin://127.0.0.1:{vehicle_ports + i}")
+    return config_text
+
+
 def fly_builtin(run_dir: Path, work_dir: Path, inner_loop: str = "px4", estimator_error: str = "sih",
                 config: Path = CONFIG) -> int:
     """``config`` on three built-in vehicles at :data:`HOMES_ENU`, lockstep on free ports;
     returns fly's exit code (the simulator is always stopped)."""
     vehicle_ports = free_udp_port_block(3)
     bind_ports = free_udp_port_block(3, avoid=range(vehicle_ports, vehicle_ports + 3))
-    text = config.read_text()
-    for i in range(3):
-        text = text.replace(f"udpin://0.0.0.0:{14540 + i}", f"udpin://127.0.0.1:{vehicle_ports + i}")
     local_config = work_dir / f"builtin-{inner_loop}-{estimator_error}.toml"
-    local_config.write_text(text)
+    local_config.write_text(on_local_ports(config.read_text(), vehicle_ports))
     sim = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", "3", "--target-base-port",
                             str(vehicle_ports), "--bind-base-port", str(bind_ports), "--gcs-port", "0", "--initial-positions", HOMES_ENU,
                             "--lockstep", "--speed", "4", "--inner-loop", inner_loop,

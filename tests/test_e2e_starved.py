@@ -12,11 +12,9 @@ from typing import Any
 
 from e2e_flights import fly_starved, starved_flight_landed, wait_for_rows
 
+from benchmarks.real_px4_formation import CONFIG, HOMES_ENU, on_local_ports
 from ftf_offboard.ports import free_udp_port_block
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-HOMES_ENU = "0,0,0;3,0,0;6,0,0"
-"""The three vehicles' homes, 3 m apart as the real-PX4 fleet's."""
 FORMATION_S = 25.0
 STARVED_STEADY_ERROR_BOUND_M = 0.2
 """max‖e_i‖ over the last 10 s of the starved formation, m (measured 0.084–0.140 m in four flights
@@ -25,12 +23,9 @@ translational observer 0.257 m)."""
 
 
 def _config(directory: Path, vehicle_ports: int) -> Path:
-    text = (REPO_ROOT / "sitl" / "px4_sitl_3.toml").read_text()
-    for i in range(3):
-        text = text.replace(f"udpin://0.0.0.0:{14540 + i}", f"udpin://127.0.0.1:{vehicle_ports + i}")
-    text = text.replace("duration_s = 60.0", f"duration_s = {FORMATION_S}")
     path = directory / "starved.toml"
-    path.write_text(text)
+    path.write_text(on_local_ports(CONFIG.read_text(), vehicle_ports).replace("duration_s = 60.0",
+                                                                            f"duration_s = {FORMATION_S}"))
     return path
 
 
