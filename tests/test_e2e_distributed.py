@@ -36,15 +36,30 @@ def final_formation_error(rows: list[dict[str, str]]) -> float:
 
 
 def start_agents(children: Any, broker: tuple[str, int], tmp_path: Path, duration_s: float,
-                 sim_params: tuple[str, ...] = (), fleet: str = "e2e-agents") -> dict[str, Any]:
-    """The simulator and one ``ftf-offboard agent`` per vehicle on the broker; logs in tmp_path/NAME."""
+                 sim_params: tuple[str, ...] = (), fleet: str = "e2e-agents",
+                 mission_lines: dict[str, str] | None = None, on_disconnect: str = "repin") -> dict[str, Any]:
+    """The simulator and one ``ftf-offboard agent`` per vehicle on the broker; logs in
+    tmp_path/NAME; ``mission_lines`` adds lines to one agent's ``[mission]`` table."""
     host, port = broker
     base = free_udp_port_block(6)
     start_simulator(children, base, base + 3, params=sim_params)
     config = write_config(tmp_path, base, duration_s=duration_s, leader_altitude_m=2.0, mqtt=(host, port, fleet))
-    return {name: children.ftf_offboard("agent", str(config), "--vehicle", name, "--clock", "vehicle",
+    config.write_text(config.read_text().replace('on_disconnect = "repin"', f'on_disconnect = "{on_disconnect}"'))
+    configs = {name: config for name in NAMES}
+    for name, lines in (mission_lines or {}).items():
+        configs[name] = tmp_path / f"{name}.toml"
+        configs[name].write_text(config.read_text().replace("[mission]\n", f"[mission]\n{lines}\n", 1))
+    return {name: children.ftf_offboard("agent", str(configs[name]), "--vehicle", name, "--clock", "vehicle",
                                         "--out", str(tmp_path / name), "--quiet")
             for name in NAMES}
+
+
+def held_before_landing_s(summary: dict[str, Any]) -> float:
+    """How long the agent held at the trajectory's end before landing, s (its own clock; the
+    hold starts at the same τ for every agent)."""
+    settle = summary["settle"]
+    assert settle is not None, "the agent never landed at the end of the trajectory"
+    return settle["land_s"] - settle["start_s"]
 
 
 def test_three_agents_fly_the_formation_over_mqtt(children: Any, mosquitto_broker: tuple[str, int], tmp_path: Path) -> None:
@@ -69,6 +84,36 @@ def test_three_agents_fly_the_formation_over_mqtt(children: Any, mosquitto_broke
         assert final_formation_error(rows) < 5e-2, (name, final_formation_error(rows))
         assert (run_dir / f"{name}.tlog").stat().st_size > 0
     assert len(starts) == 1, f"the agents disagree on the formation start: {starts}"
+    reasons = {name: run_summary(tmp_path / name)["agent"]["end_reason"] for name in NAMES}
+    assert "at rest" in reasons.values() and all(
+        reason == "at rest" or reason.endswith("began its landing at the end of the mission")
+        for reason in reasons.values()), reasons
+    held = [held_before_landing_s(run_summary(tmp_path / name)) for name in NAMES]
+    assert max(held) - min(held) < 0.1, f"the agents landed at different times: {held}"
+
+
+def test_the_agents_land_together_when_one_takes_longer_to_come_to_rest(
+        children: Any, mosquitto_broker: tuple[str, int], tmp_path: Path) -> None:
+    """uav2, the path's middle, holds 6 s at the end instead of 2 s (its agent's own config):
+    the others, at rest after 2 s, keep flying the formation with it until it is at rest too,
+    then all land together. (Each agent once landed on its own rest: uav1 and uav3 landed at
+    2 s and uav2 flew on for 4 s with no neighbour left.)"""
+    agents = start_agents(children, mosquitto_broker, tmp_path, duration_s=10.0, fleet="e2e-agents-end",
+                          mission_lines={"uav2": "settle_s = 6.0"})
+    results = {name: finish(agent) for name, agent in agents.items()}
+
+    held = {}
+    for name, (code, stderr) in results.items():
+        assert code == 0, (name, stderr[-2000:])
+        summary = run_summary(tmp_path / name)
+        assert summary["vehicles"][name]["reason"] == "disarmed", (name, summary["vehicles"][name])
+        held[name] = held_before_landing_s(summary)
+        rows = [r for r in csv_rows(tmp_path / name) if r["phase"] == "formation" and r["role"] == "commanded"]
+        assert final_formation_error(rows) < 5e-2, (name, final_formation_error(rows))
+    assert all(6.0 <= seconds < 6.2 for seconds in held.values()), held
+    for name in NAMES:
+        agent = run_summary(tmp_path / name)["agent"]
+        assert agent["end_votes"] == dict.fromkeys(NAMES, "landing"), (name, agent)
 
 
 @pytest.mark.parametrize(("mqtt", "vehicle", "message"), [
@@ -101,6 +146,40 @@ def test_sigterm_lands_one_agent_and_its_neighbour_flies_on(children: Any, mosqu
         code, stderr = results[name]
         assert code == 0, (name, stderr[-2000:])
         assert run_summary(tmp_path / name)["outcome"] == "end of the trajectory"
+        assert final_formation_error(csv_rows(tmp_path / name)) < 5e-2, name
+
+
+@pytest.mark.parametrize("policy", ["repin", "land"])
+def test_vehicles_cut_off_from_the_leader_are_repinned_or_landed(
+        children: Any, mosquitto_broker: tuple[str, int], tmp_path: Path, policy: str) -> None:
+    """uav1, the only pinned vehicle, lands (SIGTERM) as the formation starts: uav2 and uav3 then
+    reach the leader through nobody (their hop counts rise to the fleet's size). With
+    ``on_disconnect = "repin"`` each agent pins its vehicle to the leader and both still converge
+    on their slots (before, each took the other for its way to the leader: they flew p̈_d alone
+    with no position feedback, and uav2 left the geofence); uav1 voted ``out`` as it left, so
+    the others land at rest at the end without waiting for it. With ``"land"`` both land, and
+    each agent, left with no vehicle in the formation, exits 1 as the supervisor would."""
+    agents = start_agents(children, mosquitto_broker, tmp_path, duration_s=20.0, fleet=f"e2e-agents-cut-off-{policy}",
+                          on_disconnect=policy)
+    wait_for_rows(tmp_path / "uav1", lambda rows: any(r["phase"] == "formation" for r in rows), agents["uav1"])
+    os.killpg(agents["uav1"].pid, signal.SIGTERM)
+    results = {name: finish(agent) for name, agent in agents.items()}
+
+    assert results["uav1"][0] == 130, results["uav1"][1][-2000:]
+    for name in ("uav2", "uav3"):
+        code, stderr = results[name]
+        assert code == (1 if policy == "land" else 0), (name, stderr[-2000:])
+        summary = run_summary(tmp_path / name)
+        assert summary["vehicles"][name]["reason"] == "disarmed", summary["vehicles"][name]
+        events = [event.split(": ", 1)[1] for event in summary["events"] if "cut off" in event]
+        if policy == "land":
+            assert events == [f"{name} landing: cut off from the leader (no pinned vehicle within reach)"], events
+            assert summary["failure"] == "no vehicle left in the formation", summary["failure"]
+            continue
+        assert events == [f"{name} cut off from the leader (no pinned vehicle within reach): pinned to the leader"], events
+        assert summary["agent"]["end_reason"] == "at rest" or summary["agent"]["end_reason"].endswith(
+            "began its landing at the end of the mission"), summary["agent"]
+        assert summary["agent"]["end_votes"]["uav1"] == "out"
         assert final_formation_error(csv_rows(tmp_path / name)) < 5e-2, name
 
 

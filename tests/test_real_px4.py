@@ -222,7 +222,9 @@ def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosqu
                                                           tmp_path: Path) -> None:
     """sitl/px4_sitl_3.toml with an [mqtt] table (40 s of formation), one ``ftf-offboard agent``
     per real PX4 on a real mosquitto: each agent knows the others only from the broker, all
-    land disarmed with exit 0, and each holds its slot as the one-process supervisor does."""
+    land disarmed with exit 0, each holds its slot as the one-process supervisor does, and
+    they land together at the end (agreed over the bus: one landing on its own once left the
+    path's middle vehicle flying 10 s with no neighbour, and it drifted to 0.3 m)."""
     host, port = mosquitto_broker
     config = tmp_path / "agents.toml"
     config.write_text(CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 40.0")
@@ -233,14 +235,17 @@ def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosqu
                                      stderr=subprocess.PIPE, start_new_session=True) for name in names}
     codes = {name: _finish(agent) for name, agent in agents.items()}
     assert codes == dict.fromkeys(names, 0), {name: agent.stderr.read()[-1000:] for name, agent in agents.items()}
+    held_s = {}
     for name in names:
         summary = json.loads((tmp_path / name / "run.json").read_text())
         assert summary["vehicles"][name]["role"] == "landed" and summary["vehicles"][name]["armed"] is False
+        held_s[name] = summary["settle"]["land_s"] - summary["settle"]["start_s"]
         assert summary["convergence_monitor"]["findings"] == [], name
         rows = [r for r in _rows(tmp_path / name) if r["phase"] == "formation" and r["role"] == "commanded"]
         tau = np.array([float(r["time_s"]) for r in rows])
         errors = np.array([math.dist((0.0, 0.0, 0.0), [float(r[k]) for k in ("ex_m", "ey_m", "ez_m")]) for r in rows])
         assert errors[tau >= tau[-1] - 10.0].max() < STEADY_ERROR_BOUND_M, (name, errors[tau >= tau[-1] - 10.0].max())
+    assert max(held_s.values()) - min(held_s.values()) < 0.3, f"the agents landed at different times: {held_s}"
 
 
 def test_needed_telemetry_streams_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:

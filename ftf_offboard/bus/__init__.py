@@ -6,6 +6,8 @@ Topic layout (``prefix`` defaults to ``ftf``, ``fleet`` names one formation)::
     {prefix}/{fleet}/status                  supervisor phase and formation error, JSON
     {prefix}/{fleet}/commands                commands in, JSON (CommandPayload)
     {prefix}/{fleet}/agents/{name}/ready     a distributed agent's takeoff settled, JSON (ReadyPayload)
+    {prefix}/{fleet}/agents/{name}/clock     an agent's hold/resume proposal, JSON (ClockChangePayload)
+    {prefix}/{fleet}/agents/{name}/end       an agent's vote on the mission's end, JSON (EndPayload)
 
 In distributed mode each vehicle's agent publishes its own state on its state topic and
 subscribes to its neighbours' state topics only: law (10) needs nothing else.

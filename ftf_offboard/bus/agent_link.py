@@ -17,14 +17,17 @@ from ftf_offboard.bus.bridge_address import BrokerAddress
 from ftf_offboard.bus.payloads import (
     ClockChangePayload,
     CommandPayload,
+    EndPayload,
     PayloadError,
     ReadyPayload,
     VehicleStatePayload,
     decode_clock_change,
     decode_command,
+    decode_end,
     decode_ready,
     decode_state,
     encode_clock_change,
+    encode_end,
     encode_ready,
     encode_state,
 )
@@ -46,7 +49,8 @@ class AgentLink(MqttSession):
     Also subscribes to every agent's ready topic and keeps the announced times in
     :attr:`ready_times` (the formation start protocol of docs/mqtt.md), and to the operator's
     command topic and every agent's hold/resume proposals, queued in :attr:`commands` and
-    :attr:`clock_changes` for the agent's law to take (at most :data:`MAX_QUEUED` each).
+    :attr:`clock_changes` for the agent's law to take (at most :data:`MAX_QUEUED` each), and to
+    every agent's end-of-mission votes, the latest per vehicle in :attr:`end_votes`.
 
     Use as ``async with AgentLink(broker, topics, spec) as link:``.
     """
@@ -63,24 +67,31 @@ class AgentLink(MqttSession):
         self.ready_max_age_s = ready_max_age_s
         self.commands: list[CommandPayload] = []
         self.clock_changes: list[ClockChangePayload] = []
+        self.end_votes: dict[str, EndPayload] = {}
+        """The latest end-of-mission vote heard for each vehicle (this agent's own included)."""
         self._heard = asyncio.Event()
 
     def subscriptions(self) -> list[tuple[str, int]]:
         """The heard vehicles' state topics, QoS 0 (a state is superseded by the next one), and
-        every agent's ready topic, the operator's commands and every agent's hold/resume
+        every agent's ready and end-vote topics, the operator's commands and every agent's hold/resume
         proposals, QoS 1."""
         states = [(self.topics.state(name), 0) for name in self.spec.heard]
-        return [*states, (self.topics.all_ready, 1), (self.topics.commands, 1), (self.topics.all_clock_changes, 1)]
+        return [*states, (self.topics.all_ready, 1), (self.topics.commands, 1), (self.topics.all_clock_changes, 1),
+                (self.topics.all_ends, 1)]
 
     def handle(self, topic: str, payload: Any) -> None:
-        """Record a neighbour's state, an agent's ready time, an operator's command or an
-        agent's hold/resume proposal; count and log anything unusable."""
+        """Record a neighbour's state, an agent's ready time or end-of-mission vote, an
+        operator's command or an agent's hold/resume proposal; count and log anything unusable."""
         agent = self.topics.agent_of_ready_topic(topic)
         if agent is not None:
             self._handle_ready(topic, agent, payload)
             return
         if topic == self.topics.commands:
             self._queue(self.commands, topic, lambda: decode_command(topic, payload, tuple(self.spec.fleet)))
+            return
+        vehicle = self.topics.vehicle_of_end_topic(topic)
+        if vehicle is not None:
+            self._handle_end(topic, vehicle, payload)
             return
         if self.topics.agent_of_clock_topic(topic) is not None:
             self._queue(self.clock_changes, topic, lambda: decode_clock_change(topic, payload))
@@ -143,6 +154,30 @@ class AgentLink(MqttSession):
             return
         self.ready_times[agent] = ready.time_s
 
+    def _handle_end(self, topic: str, vehicle: str, payload: Any) -> None:
+        try:
+            end = decode_end(topic, payload)
+        except PayloadError as error:
+            self.rejected += 1
+            log.warning("%s", error)
+            return
+        if end.name != vehicle:
+            self.rejected += 1
+            log.warning("mqtt %s: field 'name' is %r, not the topic's vehicle", topic, end.name)
+            return
+        if vehicle not in self.spec.fleet:
+            self.rejected += 1
+            log.warning("mqtt %s: %r is no vehicle of this formation", topic, vehicle)
+            return
+        if not self.plausible_ready_time(end.time_s):
+            self.rejected += 1
+            log.warning("mqtt %s: vote time %g s is outside [now - %g s, now + %g s]", topic, end.time_s,
+                        self.ready_max_age_s, self.neighbours.max_skew_s)
+            return
+        held = self.end_votes.get(vehicle)
+        if held is None or end.time_s >= held.time_s:
+            self.end_votes[vehicle] = end
+
     def plausible_ready_time(self, time_s: float) -> bool:
         """A ready time can be at most ``ready_max_age_s`` old (the agents' agreement timeout
         and a margin) and no further ahead than the clock skew allowed for states; True while
@@ -162,6 +197,12 @@ class AgentLink(MqttSession):
         (shared time)."""
         ready = ReadyPayload(vehicle, time_s)
         await self.client.publish(self.topics.ready(vehicle), encode_ready(ready), qos=1)
+
+    async def publish_end(self, vehicle: str, time_s: float, vote: str) -> None:
+        """Vote ``vote`` on the mission's end for ``vehicle`` (one of this agent's) at ``time_s``
+        (shared time)."""
+        end = EndPayload(vehicle, time_s, vote)
+        await self.client.publish(self.topics.end(vehicle), encode_end(end), qos=1)
 
     async def publish_clock_change(self, command: str, time_s: float) -> None:
         """Propose to every agent that the operator's ``command`` take effect at ``time_s`` (shared time)."""

@@ -51,6 +51,9 @@ class VehicleStatePayload:
         acceleration_enu: (3,) m/s², what the sender's inner-loop model says its vehicle
             accelerates at now (distributed agents send it so that their neighbours can
             predict the vehicle as the agent predicts its own), or None.
+        hops: how many graph edges the vehicle is from a vehicle pinned to the leader through
+            the vehicles flying the formation, as its agent reckons it (0 when pinned; the
+            fleet's size or more: cut off), or None from a sender that does not say.
     """
 
     name: str
@@ -65,8 +68,11 @@ class VehicleStatePayload:
     battery_pct: float | None = None
     link_loss: float | None = None
     acceleration_enu: np.ndarray | None = None
+    hops: int | None = None
 
 
+MAX_HOPS = 100_000
+"""Largest hop count a state may carry (a fleet of more vehicles is not flown here)."""
 MAX_STATE_ACCELERATION_MPS2 = 2.0 * 9.80665
 """Largest acceleration component a state may carry, m/s² (2 g: no quadrotor of the configs'
 limits does more), so that no payload makes a receiver predict a neighbour anywhere."""
@@ -84,6 +90,27 @@ class ReadyPayload:
 
     name: str
     time_s: float
+
+
+END_VOTES = ("moving", "at_rest", "out", "landing")
+"""An agent's vote for one of its vehicles in the settle hold at the mission's end: still
+``moving``; ``at_rest``; ``out`` of the formation (it left or landed before, so it holds nobody
+up); ``landing`` (its agent has begun the end-of-mission landing, so every agent lands)."""
+
+
+@dataclass(frozen=True)
+class EndPayload:
+    """A distributed agent's vote on the mission's end for one of its vehicles.
+
+    Attributes:
+        name: the vehicle's name.
+        time_s: when the vote was cast, on the time the agents share.
+        vote: one of :data:`END_VOTES`.
+    """
+
+    name: str
+    time_s: float
+    vote: str
 
 
 @dataclass(frozen=True)
@@ -190,6 +217,7 @@ def encode_state(state: VehicleStatePayload) -> bytes:
             "in_formation": bool(state.in_formation),
             **({} if state.acceleration_enu is None
                else {"a": [round(float(x), 6) for x in state.acceleration_enu]}),
+            **({} if state.hops is None else {"hops": int(state.hops)}),
             **({} if state.geodetic is None else {"lat_deg": round(state.geodetic[0], 9),
                                                  "lon_deg": round(state.geodetic[1], 9),
                                                  "alt_m": round(state.geodetic[2], 3)}),
@@ -213,7 +241,19 @@ def decode_state(topic: str, payload: bytes | bytearray | str) -> VehicleStatePa
         armed=_field(topic, data, "armed", bool, required=False, default=False),
         in_formation=_field(topic, data, "in_formation", bool, required=False, default=True),
         acceleration_enu=_acceleration(topic, data),
+        hops=_hops(topic, data),
     )
+
+
+def _hops(topic: str, data: dict[str, Any]) -> int | None:
+    """The optional field ``hops``: a whole number in [0, :data:`MAX_HOPS`]."""
+    if "hops" not in data:
+        return None
+    value = data["hops"]
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+            or value != int(value) or not 0 <= value <= MAX_HOPS):
+        raise PayloadError(f"mqtt {topic}: field 'hops' must be a whole number in [0, {MAX_HOPS}], got {value!r}")
+    return int(value)
 
 
 def _acceleration(topic: str, data: dict[str, Any]) -> np.ndarray | None:
@@ -278,3 +318,21 @@ def decode_clock_change(topic: str, payload: bytes | bytearray | str) -> ClockCh
                            f"got {command!r}")
     return ClockChangePayload(name=_field(topic, data, "name", str), command=command,
                               time_s=_field(topic, data, "t", float))
+
+
+def encode_end(end: EndPayload) -> bytes:
+    """JSON bytes of an agent's end-of-mission vote."""
+    return json.dumps({"name": end.name, "vote": end.vote, "t": round(float(end.time_s), 6)},
+                      separators=(",", ":")).encode()
+
+
+def decode_end(topic: str, payload: bytes | bytearray | str) -> EndPayload:
+    """Parse and validate an agent's end-of-mission vote received on ``topic``."""
+    data = _load(topic, payload)
+    unknown = set(data) - {"name", "vote", "t"}
+    if unknown:
+        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
+    vote = _field(topic, data, "vote", str)
+    if vote not in END_VOTES:
+        raise PayloadError(f"mqtt {topic}: field 'vote' must be one of {', '.join(END_VOTES)}, got {vote!r}")
+    return EndPayload(name=_field(topic, data, "name", str), time_s=_field(topic, data, "t", float), vote=vote)

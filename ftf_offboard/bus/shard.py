@@ -101,8 +101,56 @@ class ShardSpec:
         return offsets[self._local_indices] - offsets.mean(axis=0)
 
 
+def hops_to_leader(spec: ShardSpec, members: Sequence[int] | np.ndarray, heard: Mapping[str, int | None]) -> np.ndarray:
+    """``(m,)`` how many edges each of the shard's flying vehicles (``members``, indices into
+    :attr:`ShardSpec.local`) is from a configured pin (b_k > 0), through the members and the
+    ``heard`` remote neighbours (fresh, in formation; each at the hop count its agent reported,
+    one that does not say counted as pinned), capped at the formation's size n: n means cut off.
+
+    A distance vector, as routers keep one: each agent publishes its vehicles' counts with their
+    states, and a vehicle's count is one more than its least neighbour's. A cut-off chain
+    counts up to n within a few ticks (each of its vehicles hears the other's rising count), so
+    the configured pins alone say who still hears the leader, never the failsafe's re-pins.
+    """
+    graph, n = spec.graph, spec.graph.n
+    member_indices = spec._local_indices[np.asarray(members, dtype=np.intp)]
+    heard_names = [name for name in spec.heard if name in heard]
+    heard_indices = np.array([spec._index[name] for name in heard_names], dtype=np.intp)
+    is_member = np.zeros(n, dtype=bool)
+    is_member[member_indices] = True
+    present = is_member.copy()
+    present[heard_indices] = True
+    hops = np.full(n, n, dtype=np.int64)
+    hops[heard_indices] = [min(heard[name] or 0, n) for name in heard_names]
+    hops[member_indices] = np.where(graph.pins[member_indices] > 0, 0, n)
+    edges = present[graph.edges_i] & present[graph.edges_j]
+    ends_i, ends_j = graph.edges_i[edges], graph.edges_j[edges]
+    for _ in range(member_indices.size):
+        relaxed = hops.copy()
+        np.minimum.at(relaxed, ends_i, hops[ends_j] + 1)
+        np.minimum.at(relaxed, ends_j, hops[ends_i] + 1)
+        relaxed = np.where(is_member, np.minimum(relaxed, n), hops)
+        if np.array_equal(relaxed, hops):
+            break
+        hops = relaxed
+    return hops[member_indices]
+
+
+def repinned(spec: ShardSpec, members: Sequence[int] | np.ndarray, cut_off: np.ndarray) -> np.ndarray:
+    """``(n,)`` pins b_k for law (10) with every ``cut_off`` member (a mask over ``members``)
+    pinned to the leader with the configured graph's largest pin: the failsafe's ``repin``
+    policy for an agent, which sees its neighbours only. (The supervisor, which sees the whole
+    graph, pins one vehicle per cut-off component: :func:`ftf_offboard.supervisor.failsafe.
+    formation_without`; pinning each tracks the slots at least as tightly.)"""
+    pins = spec.graph.pins.astype(float, copy=True)
+    member_indices = spec._local_indices[np.asarray(members, dtype=np.intp)]
+    pins[member_indices[np.asarray(cut_off, dtype=bool)]] = float(spec.graph.pins.max())
+    return pins
+
+
 def shard_acceleration(spec: ShardSpec, members: Sequence[int] | np.ndarray, positions: np.ndarray,
-                       velocities: np.ndarray, remote: RemoteStates, leader: LeaderSample) -> np.ndarray:
+                       velocities: np.ndarray, remote: RemoteStates, leader: LeaderSample,
+                       pins: np.ndarray | None = None) -> np.ndarray:
     """μ_i of law (10) for the shard's flying vehicles, ``(m, 3)`` m/s².
 
     ``members`` indexes the shard's vehicles (0 … k−1 into :attr:`ShardSpec.local`) that fly
@@ -112,6 +160,7 @@ def shard_acceleration(spec: ShardSpec, members: Sequence[int] | np.ndarray, pos
     configured edges that touch a member and whose other end is a member or heard: a vehicle
     neither flown here nor heard is left out of its neighbours' sums, as the supervisor's graph
     without it; the rows of vehicles that are not members are never computed into the result.
+    ``pins`` (``(n,)``) replaces the configured b_k (a cut-off member re-pinned: :func:`repinned`).
     """
     n = spec.graph.n
     member_indices = spec._local_indices[np.asarray(members, dtype=np.intp)]
@@ -132,7 +181,7 @@ def shard_acceleration(spec: ShardSpec, members: Sequence[int] | np.ndarray, pos
     flown = np.zeros(n, dtype=bool)
     flown[member_indices] = True
     law_graph = Graph(graph.edges_i[edges], graph.edges_j[edges], graph.weights[edges],
-                      np.where(flown, graph.pins, 0.0))
+                      np.where(flown, graph.pins if pins is None else pins, 0.0))
     leader_position, leader_velocity, leader_acceleration = leader
     mu = consensus_acceleration(all_positions, all_velocities, law_graph, spec.offsets, leader_position,
                                 leader_velocity, leader_acceleration, spec.gains, spec.scheme)

@@ -66,6 +66,15 @@ class Topics:
         """Wildcard subscription for every agent's hold/resume proposal."""
         return f"{self.root}/agents/+/clock"
 
+    def end(self, vehicle: str) -> str:
+        """Where a distributed agent votes on the mission's end for one of its vehicles."""
+        return f"{self.root}/agents/{_check_level('vehicle name', vehicle)}/end"
+
+    @property
+    def all_ends(self) -> str:
+        """Wildcard subscription for every vehicle's end-of-mission vote."""
+        return f"{self.root}/agents/+/end"
+
     def agent_of_ready_topic(self, topic: str) -> str | None:
         """The agent name in a ready topic of this fleet, or None for any other topic."""
         return self._agent_of(topic, "/ready")
@@ -73,6 +82,10 @@ class Topics:
     def agent_of_clock_topic(self, topic: str) -> str | None:
         """The agent name in a hold/resume proposal topic of this fleet, or None for any other topic."""
         return self._agent_of(topic, "/clock")
+
+    def vehicle_of_end_topic(self, topic: str) -> str | None:
+        """The vehicle name in an end-of-mission vote topic of this fleet, or None for any other topic."""
+        return self._agent_of(topic, "/end")
 
     def _agent_of(self, topic: str, tail: str) -> str | None:
         head = f"{self.root}/agents/"

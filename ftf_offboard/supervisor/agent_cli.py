@@ -79,7 +79,7 @@ async def fly_agent(config: FlightConfig, indices: tuple[int, ...], run_dir: Pat
     spec = shard_spec(config, indices)
     timeout = config.failsafe.telemetry_timeout_s
     async with AgentLink(config.mqtt.broker, config.mqtt.topics, spec, stale_after_s=timeout) as link:
-        law = AgentLaw(link, spec, timeout)
+        law = AgentLaw(link, spec, timeout, config.failsafe.on_disconnect)
         flight = Flight(shard_config(config, indices), run_dir, clock, sys.stderr, show_status, law=law)
         return await flight.run()
 

@@ -15,6 +15,20 @@ The agents obey the operator's commands on ``{root}/commands`` as the supervisor
 time the agents agree on (:class:`~ftf_offboard.bus.agent.ClockChangeAgreement`), so that
 every agent's leader stops and starts again on the same τ.
 
+The end is agreed as well: each agent votes for each of its vehicles on
+``{root}/agents/{name}/end``: ``out`` once it has left the formation, and in the settle hold at
+the mission's end ``moving`` or ``at_rest``. It lands once its own vehicles are at rest and
+every other vehicle's latest vote says ``at_rest`` (lately) or ``out``; an agent that lands at
+the end (so agreed, or timed out) votes ``landing``, and every agent that hears it lands too.
+So no vehicle is left flying the formation without the neighbours it needs (a path graph's
+unpinned middle vehicle, its neighbours landed, once drifted 0.3 m on real PX4 with no
+feedback at all).
+
+Each state also carries the vehicle's hop count to a configured pin (a distance vector over the
+bus, :func:`~ftf_offboard.bus.shard.hops_to_leader`): a vehicle that no longer reaches the
+leader through the vehicles flying the formation is re-pinned to it or landed, by
+``failsafe.on_disconnect``, as the supervisor does.
+
 The leader's time τ is common to all agents: each announces for each of its vehicles when its
 takeoff settled on ``{root}/agents/{name}/ready``, and every agent starts the formation at the
 latest announced time once every vehicle of the config has announced (docs/mqtt.md). Times on
@@ -38,7 +52,8 @@ from ftf_offboard.bus.payloads import (
     CommandPayload,
     VehicleStatePayload,
 )
-from ftf_offboard.bus.shard import RemoteStates, ShardSpec, shard_acceleration
+from ftf_offboard.bus.shard import RemoteStates, ShardSpec, hops_to_leader, repinned, shard_acceleration
+from ftf_offboard.supervisor import failsafe
 from ftf_offboard.supervisor.bus_link import apply_command
 from ftf_offboard.supervisor.compensation import Compensation
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints, setpoints_from_acceleration
@@ -57,6 +72,16 @@ the formation, so that the others hear them even when this agent was the last on
 starts at once) or they subscribed late, s."""
 AGREEMENT_TIMEOUT_S = 30.0
 """Longest hover at the takeoff point waiting for the other agents' announcements, s."""
+END_VOTE_REPEAT_S = 0.25
+"""In the settle hold and the end-of-mission landing, each vehicle's vote is published when it
+changes and repeated this often (clock time), s."""
+CUT_OFF_GRACE_S = 0.5
+"""A vehicle cut off from the leader (:func:`~ftf_offboard.bus.shard.hops_to_leader`) this long
+(clock time) is re-pinned or landed, by ``failsafe.on_disconnect``: at the formation's start
+and end the neighbours' ``in_formation`` flags change a tick apart, s."""
+END_VOTE_FRESH_S = 1.0
+"""An ``at_rest`` vote older than this (shared time) no longer counts the vehicle at rest: its
+agent went quiet, s. (An ``out`` vote counts however old: a vehicle that left never rejoins.)"""
 
 
 class AgentLaw:
@@ -68,17 +93,34 @@ class AgentLaw:
         spec: the shard's rows of the formation: its vehicles, the graph, every offset, gains.
         telemetry_timeout_s: a remote neighbour's state is carried forward at its velocity at
             most this long (the link's ``stale_after_s`` drops it after that).
+        on_disconnect: ``failsafe.on_disconnect``: a vehicle of the shard cut off from the
+            leader is re-pinned (``repin``) or landed (``land``).
     """
 
-    def __init__(self, link: AgentLink, spec: ShardSpec, telemetry_timeout_s: float) -> None:
+    def __init__(self, link: AgentLink, spec: ShardSpec, telemetry_timeout_s: float,
+                 on_disconnect: str = failsafe.REPIN) -> None:
         self.link = link
         self.spec = spec
         self.telemetry_timeout_s = telemetry_timeout_s
+        self.on_disconnect = on_disconnect
+        self._hops_key: tuple[tuple[int, ...], tuple[tuple[str, int | None], ...]] | None = None
+        self._hops = np.full(len(spec.names), spec.graph.n)
+        """Each of the shard's vehicles' hop count to a configured pin (the formation's size:
+        cut off, or not flying), as published with its state."""
+        self._cut_off_since: dict[int, float] = {}
+        self._repinned: set[int] = set()
+        self._pins: np.ndarray | None = None
         self._shared_offset_s: float | None = None
         self._ready_shared_s: float | None = None
         self._settled_s: float | None = None
         self._last_ready_s = -np.inf
         self._start_shared_s: float | None = None
+        self._own_at_rest = False
+        self._in_settle_hold = False
+        self._last_votes: list[str] = []
+        self._last_vote_s = -np.inf
+        self.end_reason: str | None = None
+        """Why the end gate let this agent land (None: it did not, or the settle hold timed out)."""
         self.published_states = 0
         self.publish_errors = 0
         self.neighbour_wait_timeouts = 0
@@ -103,6 +145,32 @@ class AgentLaw:
         self._start_shared_s = max(ready.values())
         return self._start_shared_s - self._shared_offset_s
 
+    def end_gate(self, now_s: float, at_rest: bool) -> str | None:
+        """The agents' agreement on the mission's end (see the module docstring): a reason to
+        land now (another vehicle began its end-of-mission landing, or every vehicle of the
+        formation is at rest or out), or None to keep holding."""
+        self._own_at_rest = at_rest
+        self._in_settle_hold = True
+        own = set(self.spec.names)
+        votes = {name: vote for name, vote in self.link.end_votes.items()
+                 if name in self.spec.fleet and name not in own}
+        landing = [name for name, vote in votes.items() if vote.vote == "landing"]
+        if landing:
+            self.end_reason = f"{landing[0]} began its landing at the end of the mission"
+            return self.end_reason
+        if not at_rest or self._shared_offset_s is None:
+            return None
+        shared_s = now_s + self._shared_offset_s
+        for name in self.spec.fleet:
+            if name in own:
+                continue
+            vote = votes.get(name)
+            if vote is None or not (vote.vote == "out" or (vote.vote == "at_rest"
+                                                             and shared_s - vote.time_s <= END_VOTE_FRESH_S)):
+                return None
+        self.end_reason = "at rest"
+        return self.end_reason
+
     async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer, motion: OwnMotion) -> None:
         """Publish the shard's vehicles' states (and their ready time while waiting for the
         others); in the formation on the vehicle clock, wait for the fresh remote neighbours'
@@ -120,10 +188,12 @@ class AgentLaw:
             self.link.neighbours.shared_now = lambda: clock.now() + offset
         commanded = np.array([track.role is Role.COMMANDED for track in sequencer.tracks])
         in_formation = commanded & (sequencer.phase is Phase.FORMATION)
+        self._guard_cut_off(now_s, sequencer, np.flatnonzero(in_formation))
         try:
             await self._obey_operator(shared_s, sequencer)
             await self._publish_states(now_s, shared_s, state, motion, heard, in_formation)
             await self._announce_ready(now_s, sequencer, commanded)
+            await self._vote_on_the_end(now_s, shared_s, sequencer, commanded)
         except aiomqtt.MqttError:
             self.publish_errors += 1
         if in_formation.any() and not isinstance(state.clock, WallClock):
@@ -172,6 +242,7 @@ class AgentLaw:
                 armed=bool(mode is not None and mode.armed),
                 in_formation=flying[k],
                 acceleration_enu=accelerations[k],
+                hops=int(self._hops[k]),
             ))
             self.published_states += 1
 
@@ -192,6 +263,71 @@ class AgentLaw:
             ready_s = self._ready_shared_s
             await asyncio.gather(*(self.link.publish_ready(self.spec.names[k], ready_s)
                                    for k in np.flatnonzero(commanded).tolist()))
+
+    def _guard_cut_off(self, now_s: float, sequencer: Sequencer, members: np.ndarray) -> None:
+        """Each flying vehicle's hop count to a configured pin
+        (:func:`~ftf_offboard.bus.shard.hops_to_leader`); one cut off from the leader for
+        :data:`CUT_OFF_GRACE_S` is re-pinned to it (its slot tracked from p_d, until a pinned
+        vehicle is within reach again) or landed, by ``failsafe.on_disconnect``, as the
+        supervisor does with the vehicles a loss cuts off."""
+        n = self.spec.graph.n
+        if members.size == 0 or sequencer.landing_at_the_end:
+            self._hops = np.full(len(self.spec.names), n)
+            self._cut_off_since.clear()
+            self._repinned.clear()
+            self._pins = None
+            return
+        fresh = self.link.neighbours.fresh()
+        key = (tuple(members.tolist()), tuple(sorted((name, state.hops) for name, state in fresh.items())))
+        if key != self._hops_key:
+            self._hops_key = key
+            self._hops = np.full(len(self.spec.names), n)
+            self._hops[members] = hops_to_leader(self.spec, members, {name: hops for name, hops in key[1]})
+        names = self.spec.names
+        for k in members.tolist():
+            if self._hops[k] < n:
+                self._cut_off_since.pop(k, None)
+                if k in self._repinned:
+                    self._repinned.discard(k)
+                    sequencer.report(f"{names[k]} reaches a pinned vehicle again: unpinned", now_s)
+                continue
+            since = self._cut_off_since.setdefault(k, now_s)
+            if now_s - since < CUT_OFF_GRACE_S or k in self._repinned:
+                continue
+            if self.on_disconnect == failsafe.LAND:
+                sequencer.request_leave(k, "cut off from the leader (no pinned vehicle within reach)")
+                self._cut_off_since.pop(k)
+            else:
+                self._repinned.add(k)
+                sequencer.report(f"{names[k]} cut off from the leader (no pinned vehicle within reach): "
+                                 "pinned to the leader", now_s)
+        self._repinned &= set(members.tolist())
+        repinned_members = np.array([k in self._repinned for k in members.tolist()])
+        self._pins = repinned(self.spec, members, repinned_members) if repinned_members.any() else None
+
+    async def _vote_on_the_end(self, now_s: float, shared_s: float, sequencer: Sequencer,
+                               commanded: np.ndarray) -> None:
+        """Each vehicle's vote on the mission's end: ``out`` for the ones it no longer commands
+        (from the moment they leave, at any phase: a vehicle that left never rejoins, so the
+        others need not wait for it), ``at_rest`` or ``moving`` for the others in the settle
+        hold, ``landing`` for all once the end-of-mission landing began; published when they
+        change and every :data:`END_VOTE_REPEAT_S` while there is anything but ``moving`` to say
+        or the hold lasts."""
+        if sequencer.phase not in (Phase.FORMATION, Phase.LAND):
+            return
+        if sequencer.landing_at_the_end:
+            votes = ["landing"] * len(self.spec.names)
+        else:
+            holding = self._in_settle_hold and sequencer.phase is Phase.FORMATION
+            rest = "at_rest" if holding and self._own_at_rest else "moving"
+            votes = [rest if flying else "out" for flying in commanded.tolist()]
+            if not holding and "out" not in votes:
+                return
+        if votes == self._last_votes and now_s - self._last_vote_s < END_VOTE_REPEAT_S:
+            return
+        self._last_votes, self._last_vote_s = votes, now_s
+        await asyncio.gather(*(self.link.publish_end(name, shared_s, vote)
+                               for name, vote in zip(self.spec.names, votes)))
 
     def remote_states(self, shared_s: float, leads_s: np.ndarray, leader_acceleration: np.ndarray) -> RemoteStates:
         """The fresh remote neighbours carried forward to ``shared_s`` plus each axis's lead
@@ -223,7 +359,7 @@ class AgentLaw:
                                      disturbance=compensation.disturbance)
         remote = self.remote_states(now_s + self._shared_offset_s, compensation.leads_s,
                                     np.asarray(plan.leader[2], dtype=float))
-        mu = shard_acceleration(self.spec, plan.vehicles, positions, velocities, remote, plan.leader)
+        mu = shard_acceleration(self.spec, plan.vehicles, positions, velocities, remote, plan.leader, self._pins)
         errors, error_rates = self.tracking_errors(phase, plan, positions, velocities)
         return setpoints_from_acceleration(errors, error_rates, mu, yaw_enu, limits,
                                            disturbance=compensation.disturbance)
@@ -257,5 +393,7 @@ class AgentLaw:
             "neighbour_wait_timeouts": self.neighbour_wait_timeouts,
             "ready_times_s": dict(self.link.ready_times),
             "formation_start_shared_s": self._start_shared_s,
+            "end_votes": {name: vote.vote for name, vote in sorted(self.link.end_votes.items())},
+            "end_reason": self.end_reason,
             "operator_commands": self.operator_commands,
         }}

@@ -18,7 +18,13 @@ import numpy as np
 from ftf_offboard.laws import tracking_error
 from ftf_offboard.supervisor.compensation import Compensation
 from ftf_offboard.supervisor.controller import Limits, Setpoints, compute_setpoints
-from ftf_offboard.supervisor.sequencer import Phase, Sequencer, TickPlan, start_at_once
+from ftf_offboard.supervisor.sequencer import (
+    Phase,
+    Sequencer,
+    TickPlan,
+    land_when_at_rest,
+    start_at_once,
+)
 
 if TYPE_CHECKING:
     from ftf_offboard.supervisor.state import FleetState
@@ -43,6 +49,11 @@ class LawSource(Protocol):
     def formation_gate(self, settled_s: float) -> float | None:
         """The formation's start time once the takeoff settled at ``settled_s``, or None to
         keep hovering (see :data:`~ftf_offboard.supervisor.sequencer.FormationGate`)."""
+        ...
+
+    def end_gate(self, now_s: float, at_rest: bool) -> str | None:
+        """In the settle hold at the mission's end, why the formation lands now, or None to keep
+        holding (see :data:`~ftf_offboard.supervisor.sequencer.EndGate`)."""
         ...
 
     async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer, motion: OwnMotion) -> None:
@@ -83,6 +94,10 @@ class CentralizedLaw:
     def formation_gate(self, settled_s: float) -> float | None:
         """The supervisor commands every vehicle: the formation starts as they settle."""
         return start_at_once(settled_s)
+
+    def end_gate(self, now_s: float, at_rest: bool) -> str | None:
+        """The supervisor sees every vehicle: the formation lands once they are at rest."""
+        return land_when_at_rest(now_s, at_rest)
 
     async def before_tick(self, now_s: float, state: FleetState, sequencer: Sequencer, motion: OwnMotion) -> None:
         """Nothing to wait for: every state is in this process's cache."""

@@ -185,15 +185,28 @@ def start_at_once(settled_s: float) -> float:
     return settled_s
 
 
+EndGate = Callable[[float, bool], str | None]
+"""In the settle hold at the mission's end, every tick: given the tick's time and whether this
+process's own vehicles are at rest (held ``settle_s``, all slower than ``rest_speed_mps``), why
+the formation lands now, or None to keep holding (:data:`SETTLE_TIMEOUT_S` after the settle
+time it lands anyway)."""
+
+
+def land_when_at_rest(now_s: float, at_rest: bool) -> str | None:
+    """The supervisor's end gate: it sees every vehicle, so the formation lands once they are at rest."""
+    return "at rest" if at_rest else None
+
+
 class Sequencer:
     """The phase machine of one flight (see the module docstring).
 
-    ``formation_gate`` decides when the formation starts once the takeoff has settled: at once
-    for the supervisor, at a time agreed over MQTT for a distributed agent.
+    ``formation_gate`` decides when the formation starts once the takeoff has settled, and
+    ``end_gate`` when it lands at the mission's end: at once for the supervisor (once its
+    vehicles are at rest), at times agreed over MQTT for a distributed agent.
     """
 
     def __init__(self, config: FlightConfig, state: FleetState, links: Links,
-                 formation_gate: FormationGate = start_at_once) -> None:
+                 formation_gate: FormationGate = start_at_once, end_gate: EndGate = land_when_at_rest) -> None:
         n = len(config.vehicles)
         self.config = config
         self.state = state
@@ -222,6 +235,7 @@ class Sequencer:
         self._settle_start_s: float | None = None
         self._leave_requests: list[tuple[int, str]] = []
         self._formation_gate = formation_gate
+        self._end_gate = end_gate
         self._settled_s: float | None = None
         self._smallest_clock_lag_s = np.full(n, np.inf)
         """Per vehicle, the smallest lag behind the newest sample seen on a pre-stream tick, s."""
@@ -698,22 +712,33 @@ class Sequencer:
 
     def _at_rest_to_land(self, held_s: float, members: np.ndarray, now_s: float) -> bool:
         """At the mission's end: True once the formation has held at the leader's last point for
-        ``settle_s`` with every vehicle slower than ``rest_speed_mps`` (or after
-        :data:`SETTLE_TIMEOUT_S` more, reported); until then it keeps flying the formation."""
+        ``settle_s`` with every vehicle slower than ``rest_speed_mps`` and the end gate agrees
+        (or after :data:`SETTLE_TIMEOUT_S` more, reported); until then it keeps flying the
+        formation."""
         if self._settle_start_s is None:
             self._settle_start_s = now_s
             self._event(f"{now_s:.2f} s: end of the trajectory: holding at rest for {self.config.settle_s:g} s")
         speeds = np.linalg.norm(self.state.velocities_enu()[members], axis=1) if members.size else np.zeros(1)
         fastest = float(speeds.max())
         at_rest = held_s >= self.config.settle_s and fastest < self.config.rest_speed_mps
+        reason = self._end_gate(now_s, at_rest)
         timed_out = held_s >= self.config.settle_s + SETTLE_TIMEOUT_S
-        if not (at_rest or timed_out):
+        if reason is None and not timed_out:
             return False
-        if timed_out and not at_rest:
-            self._event(f"{now_s:.2f} s: not at rest {SETTLE_TIMEOUT_S:g} s after the settle time "
-                        f"(fastest {fastest:.2f} m/s > {self.config.rest_speed_mps:g} m/s): landing anyway")
-        self.record.settle = {"start_s": self._settle_start_s, "land_s": now_s, "max_speed_mps": fastest}
+        if reason is None:
+            self._event(f"{now_s:.2f} s: not every vehicle at rest {SETTLE_TIMEOUT_S:g} s after the settle time "
+                        f"(the fastest here {fastest:.2f} m/s, rest below {self.config.rest_speed_mps:g} m/s): "
+                        "landing anyway")
+        elif reason != "at rest":
+            self._event(f"{now_s:.2f} s: {reason}: landing")
+        self.record.settle = {"start_s": self._settle_start_s, "land_s": now_s, "max_speed_mps": fastest,
+                              "reason": reason or "timeout"}
         return True
+
+    @property
+    def landing_at_the_end(self) -> bool:
+        """True once the formation has begun its end-of-mission landing."""
+        return self.record.settle is not None
 
     def _land_vehicle(self, vehicle: int, now_s: float, reason: str) -> None:
         track = self.tracks[vehicle]

@@ -79,8 +79,10 @@ def test_the_shipped_acl_lets_each_client_publish_only_its_own_topics(children, 
                 await foreign.publish(topics.state("uav1"), STATE, qos=1)       # another vehicle's state
                 await foreign.publish(topics.commands, b'{"command": "land"}', qos=1)  # a command
                 await foreign.publish(topics.ready("uav1"), b'{"t": 1.0}', qos=1)   # another agent's ready
+                await foreign.publish(topics.end("uav1"), b'{"t": 1.0}', qos=1)     # and end-of-mission vote
                 await foreign.publish(topics.state("uav2"), STATE, qos=1)       # its own: allowed
                 await agent.publish(topics.state("uav1"), STATE, qos=1)
+                await agent.publish(topics.end("uav1"), b'{"t": 1.0}', qos=1)       # its own vote: allowed
                 await operator.publish(topics.commands, b'{"command": "leave", "vehicle": "uav2"}', qos=1)
                 async for message in watcher.messages:
                     heard.append((str(message.topic), bytes(message.payload)))
@@ -95,7 +97,8 @@ def test_the_shipped_acl_lets_each_client_publish_only_its_own_topics(children, 
     heard, commands = asyncio.run(scenario())
     # Each publisher's messages reach a subscriber in order: had the foreign ones been let
     # through, they would be here before the operator's command.
-    assert [topic for topic, _ in heard] == [topics.state("uav2"), topics.state("uav1"), topics.commands]
+    assert [topic for topic, _ in heard] == [topics.state("uav2"), topics.state("uav1"), topics.end("uav1"),
+                                             topics.commands]
     assert commands == ["leave"]
 
 
@@ -111,11 +114,13 @@ def test_a_shard_user_publishes_its_vehicles_topics_only(children, tmp_path: Pat
             async with _client(host, port, "shard-a") as shard, _client(host, port, "uav2") as agent:
                 await shard.publish(topics.state("uav3"), STATE, qos=1)          # not one of its vehicles
                 await shard.publish(topics.ready("uav3"), b'{"t": 1.0}', qos=1)
+                await shard.publish(topics.end("uav3"), b'{"t": 1.0}', qos=1)
                 await shard.publish(topics.commands, b'{"command": "land"}', qos=1)
                 await shard.publish(topics.clock_change("uav2"), clock, qos=1)  # proposals: its first vehicle's
                 for name in ("uav1", "uav2"):
                     await shard.publish(topics.state(name), STATE, qos=1)
                     await shard.publish(topics.ready(name), b'{"t": 1.0}', qos=1)
+                    await shard.publish(topics.end(name), b'{"t": 1.0}', qos=1)
                 await shard.publish(topics.clock_change("uav1"), clock, qos=1)
                 await agent.publish(topics.clock_change("uav2"), clock, qos=1)  # a one-vehicle agent's own
                 async for message in watcher.messages:
@@ -124,8 +129,9 @@ def test_a_shard_user_publishes_its_vehicles_topics_only(children, tmp_path: Pat
                         break
         return heard
 
-    assert asyncio.run(scenario()) == [topics.state("uav1"), topics.ready("uav1"), topics.state("uav2"),
-                                       topics.ready("uav2"), topics.clock_change("uav1"), topics.clock_change("uav2")]
+    assert asyncio.run(scenario()) == [topics.state("uav1"), topics.ready("uav1"), topics.end("uav1"),
+                                       topics.state("uav2"), topics.ready("uav2"), topics.end("uav2"),
+                                       topics.clock_change("uav1"), topics.clock_change("uav2")]
 
 
 def test_a_wrong_password_or_no_login_is_refused(children, tmp_path: Path) -> None:

@@ -15,7 +15,13 @@ from ftf_offboard.bus import Topics, VehicleStatePayload
 from ftf_offboard.bus.agent import AgentSpec, NeighbourStates
 from ftf_offboard.bus.agent_link import AgentLink
 from ftf_offboard.bus.bridge import BrokerAddress, MqttBridge
-from ftf_offboard.bus.payloads import ReadyPayload, encode_ready, encode_state
+from ftf_offboard.bus.payloads import (
+    EndPayload,
+    ReadyPayload,
+    encode_end,
+    encode_ready,
+    encode_state,
+)
 from ftf_offboard.bus.session import MqttSession
 
 pytestmark = pytest.mark.timeout(120)
@@ -125,5 +131,33 @@ def test_the_agent_link_refuses_forged_times_over_the_broker(mosquitto_broker: t
             assert link.neighbours.fresh()["a"].position_enu[0] == 4.0
             assert link.ready_times == {"a": 190.0}
             assert link.rejected == 3
+
+    asyncio.run(scenario())
+
+
+def test_the_agent_link_keeps_each_vehicles_latest_plausible_end_vote(mosquitto_broker: tuple[str, int]) -> None:
+    """A vote for a vehicle outside the formation, under another vehicle's topic, outside the
+    time window or older than the one held is refused or ignored; the dictionary of votes
+    cannot be grown by a forger."""
+    broker = BrokerAddress(*mosquitto_broker)
+    topics = Topics("end-votes")
+
+    async def scenario() -> None:
+        async with AgentLink(broker, topics, SPEC) as link, aiomqtt.Client(broker.host, broker.port) as forger:
+            link.neighbours.shared_now = lambda: 200.0
+            await asyncio.sleep(0.2)
+            for k in range(20):
+                await forger.publish(topics.end(f"x{k}"), encode_end(EndPayload(f"x{k}", 200.0, "landing")), qos=1)
+            await forger.publish(topics.end("a"), encode_end(EndPayload("b", 200.0, "landing")), qos=1)
+            await forger.publish(topics.end("a"), encode_end(EndPayload("a", 1e300, "landing")), qos=1)
+            await forger.publish(topics.end("a"), b'{"name": "a", "t": 200, "vote": "halt"}', qos=1)
+            await forger.publish(topics.end("a"), encode_end(EndPayload("a", 199.5, "at_rest")), qos=1)
+            await forger.publish(topics.end("a"), encode_end(EndPayload("a", 199.0, "moving")), qos=1)  # older
+            await forger.publish(topics.end("b"), encode_end(EndPayload("b", 199.8, "out")), qos=1)
+            async with asyncio.timeout(5):
+                while "b" not in link.end_votes:
+                    await asyncio.sleep(0.02)
+            assert link.end_votes == {"a": EndPayload("a", 199.5, "at_rest"), "b": EndPayload("b", 199.8, "out")}
+            assert link.rejected == 23
 
     asyncio.run(scenario())

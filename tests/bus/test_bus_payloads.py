@@ -10,7 +10,7 @@ import pytest
 
 from ftf_offboard.bus import PayloadError, Topics, VehicleStatePayload, decode_command, decode_state, encode_state
 from ftf_offboard.bus.bridge import BrokerAddress, parse_broker_url
-from ftf_offboard.bus.payloads import ReadyPayload, decode_ready, encode_ready
+from ftf_offboard.bus.payloads import EndPayload, ReadyPayload, decode_end, decode_ready, encode_end, encode_ready
 
 
 def test_state_round_trip() -> None:
@@ -80,6 +80,24 @@ def test_ready_announcements_round_trip_and_validate() -> None:
         decode_ready(topic, b'{"name": "b", "t": 1, "extra": 0}')
 
 
+def test_end_votes_round_trip_and_validate() -> None:
+    topics = Topics("lab")
+    topic = topics.end("b")
+    assert topic == "ftf/lab/agents/b/end" and topics.vehicle_of_end_topic(topic) == "b"
+    assert topics.vehicle_of_end_topic(topics.ready("b")) is None and topics.agent_of_ready_topic(topic) is None
+    for vote in ("moving", "at_rest", "out", "landing"):
+        assert decode_end(topic, encode_end(EndPayload("b", 40.25, vote))) == EndPayload("b", 40.25, vote)
+    with pytest.raises(PayloadError, match=r"^mqtt ftf/lab/agents/b/end: field 'vote' must be one of moving, at_rest, "
+                                           r"out, landing, got 'done'$"):
+        decode_end(topic, b'{"name": "b", "t": 1, "vote": "done"}')
+    with pytest.raises(PayloadError, match=r"field 'vote' is missing"):
+        decode_end(topic, b'{"name": "b", "t": 1}')
+    with pytest.raises(PayloadError, match=r"field 't' must be a finite number"):
+        decode_end(topic, b'{"name": "b", "t": NaN, "vote": "out"}')
+    with pytest.raises(PayloadError, match=r"unknown field\(s\) extra"):
+        decode_end(topic, b'{"name": "b", "t": 1, "vote": "out", "extra": 0}')
+
+
 HOSTILE = [
     (b"[" * 60000, "exceeds 4096"),
     (b"[" * 4000, "nests 4000 brackets"),
@@ -100,7 +118,8 @@ HOSTILE = [
 def test_hostile_payloads_are_one_line_payload_errors(payload: object, message: str) -> None:
     """Bounded before parsing: size, nesting, number length, type; never a RecursionError or
     ValueError escaping the decoder (they once killed the supervisor's command reader)."""
-    for decode in (lambda p: decode_command("c", p, ("a",)), lambda p: decode_state("c", p), lambda p: decode_ready("c", p)):
+    for decode in (lambda p: decode_command("c", p, ("a",)), lambda p: decode_state("c", p), lambda p: decode_ready("c", p),
+                   lambda p: decode_end("c", p)):
         with pytest.raises(PayloadError) as info:
             decode(payload)
         assert "\n" not in str(info.value) and str(info.value).startswith("mqtt c: ")
@@ -145,3 +164,12 @@ def test_hold_resume_and_rtl_commands() -> None:
     assert decode_command("c", b'{"command": "rtl", "vehicle": "b"}', names).vehicle == "b"
     with pytest.raises(PayloadError, match="'hold' is for the whole formation"):
         decode_command("c", b'{"command": "hold", "vehicle": "a"}', names)
+
+
+def test_an_agents_state_carries_its_hop_count_to_a_pin_as_a_whole_number() -> None:
+    state = VehicleStatePayload("uav2", 3.5, np.zeros(3), np.zeros(3), hops=2)
+    assert decode_state("t", encode_state(state)).hops == 2
+    assert decode_state("t", b'{"name":"u","t":1,"p":[0,0,0],"v":[0,0,0]}').hops is None
+    for bad in ("-1", "1.5", "true", '"2"', "100001"):
+        with pytest.raises(PayloadError, match=r"^mqtt t: field 'hops' must be a whole number in \[0, 100000\], got "):
+            decode_state("t", b'{"name":"u","t":1,"p":[0,0,0],"v":[0,0,0],"hops":' + bad.encode() + b"}")

@@ -10,7 +10,12 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from ftf_offboard.bus.agent import AgentSpec, agent_acceleration
-from ftf_offboard.bus.shard import ShardSpec, shard_acceleration
+from ftf_offboard.bus.shard import (
+    ShardSpec,
+    hops_to_leader,
+    repinned,
+    shard_acceleration,
+)
 from ftf_offboard.laws import ConsensusGains, Graph, consensus_acceleration
 from ftf_offboard.supervisor import failsafe
 
@@ -123,3 +128,59 @@ def test_a_shard_refuses_repeated_or_unordered_vehicles() -> None:
         _spec((1, 1))
     with pytest.raises(ValueError, match="distinct and ascending"):
         _spec((2, 1))
+
+
+@pytest.mark.parametrize(("local", "members", "heard", "hops"), [
+    ((1, 3, 5), [0, 1, 2], {"a": 0, "c": 0, "e": 1}, [1, 1, 2]),
+    ((1, 3, 5), [0, 1, 2], {}, [6, 6, 6]),              # b–f and d alone: cut off
+    ((1, 3, 5), [0, 1, 2], {"e": 1}, [6, 2, 6]),        # d reaches a pin through e; b and f do not
+    ((1, 3, 5), [0, 1, 2], {"e": None}, [6, 1, 6]),     # a sender that does not say counts as pinned
+    ((1, 3, 5), [0, 1, 2], {"c": 5}, [6, 6, 6]),        # c's count rises past ours: the chain counts to n
+    ((0, 1), [0, 1], {}, [0, 1]),                       # b through a, which is pinned
+    ((0, 1), [1], {}, [6]),                             # a landed: b is alone
+    ((0, 1, 2, 3, 4, 5), [1, 2, 3, 4, 5], {}, [1, 0, 2, 1, 2]),  # a landed: b and e next to c, d and f one further
+    ((5,), [0], {}, [6]),
+    ((5,), [0], {"b": 2}, [3]),
+])
+def test_a_shard_counts_each_vehicles_hops_to_a_configured_pin(local: tuple[int, ...], members: list[int],
+                                                              heard: dict[str, int | None], hops: list[int]) -> None:
+    assert hops_to_leader(_spec(local), members, heard).tolist() == hops
+
+
+def test_repinning_pins_every_cut_off_vehicle_with_the_largest_configured_pin() -> None:
+    spec = _spec((1, 3, 5))
+    pins = repinned(spec, [0, 1, 2], np.array([True, False, True]))
+    assert pins.tolist() == [1.0, 1.0, 0.5, 0.0, 0.0, 1.0]
+    np.testing.assert_array_equal(repinned(spec, [0, 1, 2], np.zeros(3, dtype=bool)), PINS)
+
+
+@settings(max_examples=100, deadline=None)
+@given(arrays(bool, 6))
+def test_one_shard_of_the_whole_formation_is_cut_off_as_by_the_supervisor(remaining: np.ndarray) -> None:
+    """With every vehicle in one shard, the members whose hop count reaches the formation's size
+    are the ones the supervisor's ``land`` policy lands."""
+    members = np.flatnonzero(remaining)
+    cut_off = hops_to_leader(_spec(tuple(range(6))), members, {}) >= 6
+    landed = failsafe.formation_without(GRAPH, OFFSETS, ConsensusGains(), remaining, failsafe.LAND)
+    assert members[cut_off].tolist() == landed.to_land.tolist()
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.sampled_from(SHARDINGS), arrays(bool, 6))
+def test_the_hop_counts_of_shards_exchanged_tick_by_tick_settle_on_the_whole_formations(
+        sharding: tuple[tuple[int, ...], ...], remaining: np.ndarray) -> None:
+    """Shards that hear each other's counts once per tick (a distance vector) settle within n
+    rounds on the counts the whole formation in one process computes, cut-off chains included."""
+    whole = np.full(6, 6)
+    whole[remaining] = hops_to_leader(_spec(tuple(range(6))), np.flatnonzero(remaining), {})
+    published = np.zeros(6, dtype=np.int64)
+    for _ in range(3 * 6):
+        counted = np.full(6, 6)
+        for local in sharding:
+            spec = _spec(local)
+            members = [k for k, vehicle in enumerate(local) if remaining[vehicle]]
+            heard = {name: int(published[NAMES.index(name)]) for name in spec.heard if remaining[NAMES.index(name)]}
+            if members:
+                counted[[local[k] for k in members]] = hops_to_leader(spec, members, heard)
+        published = counted
+    np.testing.assert_array_equal(published, whole)

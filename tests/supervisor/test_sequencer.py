@@ -25,7 +25,12 @@ from ftf_offboard.supervisor.autopilot import Px4Autopilot
 from ftf_offboard.supervisor.clock import VehicleClock
 from ftf_offboard.supervisor.link_quality import LinkQualityMonitor, policy_of
 from ftf_offboard.supervisor.links import Links
-from ftf_offboard.supervisor.sequencer import Phase, Sequencer
+from ftf_offboard.supervisor.sequencer import (
+    EndGate,
+    Phase,
+    Sequencer,
+    land_when_at_rest,
+)
 from ftf_offboard.supervisor.state import FleetState
 
 T0_MS = 10_000
@@ -79,10 +84,11 @@ class Fleet:
             self.sample(i, at_s)
 
 
-def _flying(fleet: Fleet, links: Links, phase: Phase = Phase.FORMATION) -> Sequencer:
+def _flying(fleet: Fleet, links: Links, phase: Phase = Phase.FORMATION,
+            end_gate: EndGate = land_when_at_rest) -> Sequencer:
     """A sequencer past connect/OFFBOARD/arm, every vehicle commanded and seen in OFFBOARD."""
     fleet.all(0.0)
-    sequencer = Sequencer(fleet.config, fleet.state, links)
+    sequencer = Sequencer(fleet.config, fleet.state, links, end_gate=end_gate)
     sequencer.step(0.0)  # connect: every vehicle is ready
     assert sequencer.phase is Phase.STREAM
     for track in sequencer.tracks:
@@ -575,7 +581,8 @@ def test_at_the_mission_end_the_formation_holds_at_rest_before_it_lands(tmp_path
         fleet.all(35.1)
         sequencer.step(35.1)
         assert sequencer.phase is Phase.LAND and sequencer.stop_reason == "end of the trajectory"
-        assert sequencer.record.settle == {"start_s": 30.0, "land_s": 35.1, "max_speed_mps": 0.1}
+        assert sequencer.record.settle == {"start_s": 30.0, "land_s": 35.1, "max_speed_mps": 0.1, "reason": "at rest"}
+        assert sequencer.landing_at_the_end
 
     _run(tmp_path, check)
 
@@ -590,6 +597,46 @@ def test_at_the_mission_end_the_formation_holds_at_rest_before_it_lands(tmp_path
         assert sequencer.phase is Phase.LAND
 
     _run(tmp_path, at_rest_at_once)
+
+
+def test_an_end_gate_holds_the_formation_until_it_agrees_or_the_hold_times_out(tmp_path: Path) -> None:
+    """A distributed agent's gate (the others' votes) keeps its vehicles, at rest, flying the
+    formation; a reason from it lands them with an event, and without one the hold ends
+    10 s after the settle time, reported as a timeout."""
+    asked: list[tuple[float, bool]] = []
+
+    def votes_say(answer: Callable[[float], str | None]) -> EndGate:
+        def gate(now_s: float, at_rest: bool) -> str | None:
+            asked.append((now_s, at_rest))
+            return answer(now_s)
+        return gate
+
+    def agreed(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links, end_gate=votes_say(lambda now_s: "uav9 began its landing" if now_s > 33 else None))
+        for at_s in (29.9, 30.0, 32.0, 33.0):
+            fleet.all(at_s)
+            sequencer.step(at_s)
+            assert sequencer.phase is Phase.FORMATION and not sequencer.landing_at_the_end, at_s
+        assert asked == [(30.0, False), (32.0, True), (33.0, True)]
+        fleet.all(33.5)
+        sequencer.step(33.5)
+        assert sequencer.phase is Phase.LAND and sequencer.record.settle["reason"] == "uav9 began its landing"
+        assert "33.50 s: uav9 began its landing: landing" in sequencer.record.events
+
+    _run(tmp_path, agreed)
+
+    def never(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links, end_gate=votes_say(lambda now_s: None))
+        for at_s in (30.0, 41.9):
+            fleet.all(at_s)
+            sequencer.step(at_s)
+            assert sequencer.phase is Phase.FORMATION, at_s
+        fleet.all(42.0)
+        sequencer.step(42.0)
+        assert sequencer.phase is Phase.LAND and sequencer.record.settle["reason"] == "timeout"
+        assert any("not every vehicle at rest 10 s after the settle time (the fastest here 0.00 m/s" in event for event in sequencer.record.events)
+
+    _run(tmp_path, never)
 
 
 # -- the vehicle clock ----------------------------------------------------------------------------
