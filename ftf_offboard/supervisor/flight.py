@@ -230,7 +230,8 @@ class Flight:
         try:
             links = await Links.open(config.vehicles, state, self.logs.tlogs)
             self.link_quality = LinkQualityMonitor(links.sequences(), self.names, policy_of(config.failsafe))
-            sequencer = Sequencer(config, state, links, self.law.formation_gate, self.law.end_gate)
+            sequencer = Sequencer(config, state, links, self.law.formation_gate, self.law.end_gate,
+                                  lambda: state.velocities_enu() + self.velocity_bias.bias)
             self._sequencer = sequencer
             self._install_signals(sequencer)
             flying = sequencer

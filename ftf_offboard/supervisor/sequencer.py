@@ -202,11 +202,16 @@ class Sequencer:
 
     ``formation_gate`` decides when the formation starts once the takeoff has settled, and
     ``end_gate`` when it lands at the mission's end: at once for the supervisor (once its
-    vehicles are at rest), at times agreed over MQTT for a distributed agent.
+    vehicles are at rest), at times agreed over MQTT for a distributed agent. ``velocities``
+    gives the ``(n, 3)`` ENU velocities the takeoff's and the end's rest checks and the speed
+    limit judge: the law's (the reported ones corrected by their disagreement with the reported
+    positions, :class:`~ftf_offboard.supervisor.compensation.VelocityBias`); the state's
+    reported velocities when not given.
     """
 
     def __init__(self, config: FlightConfig, state: FleetState, links: Links,
-                 formation_gate: FormationGate = start_at_once, end_gate: EndGate = land_when_at_rest) -> None:
+                 formation_gate: FormationGate = start_at_once, end_gate: EndGate = land_when_at_rest,
+                 velocities: Callable[[], np.ndarray] | None = None) -> None:
         n = len(config.vehicles)
         self.config = config
         self.state = state
@@ -236,6 +241,7 @@ class Sequencer:
         self._leave_requests: list[tuple[int, str]] = []
         self._formation_gate = formation_gate
         self._end_gate = end_gate
+        self._velocities = velocities or state.velocities_enu
         self._settled_s: float | None = None
         self._smallest_clock_lag_s = np.full(n, np.inf)
         """Per vehicle, the smallest lag behind the newest sample seen on a pre-stream tick, s."""
@@ -418,7 +424,7 @@ class Sequencer:
             return
         safety = self.config.safety
         positions = self.state.positions_enu()[commanded]
-        speeds = np.linalg.norm(self.state.velocities_enu()[commanded], axis=1)
+        speeds = np.linalg.norm(self._velocities()[commanded], axis=1)
         euler = self.state.euler_enu()[commanded]
         tilts = np.arccos(np.clip(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), -1.0, 1.0))
         low, high = np.asarray(safety.geofence_min_m), np.asarray(safety.geofence_max_m)
@@ -620,7 +626,7 @@ class Sequencer:
         if elapsed >= reference.duration_s:
             targets = leader[0] + formation.offsets[commanded]
             error = np.linalg.norm(self.state.positions_enu()[commanded] - targets, axis=1)
-            speed = np.linalg.norm(self.state.velocities_enu()[commanded], axis=1)
+            speed = np.linalg.norm(self._velocities()[commanded], axis=1)
             yaw_error = np.abs(frames.wrap_angle(self.state.euler_enu()[commanded, 2] - self.formation_yaw[commanded]))
             settled = bool((error < TAKEOFF_POSITION_TOLERANCE_M).all() and (speed < TAKEOFF_SPEED_TOLERANCE_MPS).all()
                            and (yaw_error < TAKEOFF_YAW_TOLERANCE_RAD).all())
@@ -718,7 +724,7 @@ class Sequencer:
         if self._settle_start_s is None:
             self._settle_start_s = now_s
             self._event(f"{now_s:.2f} s: end of the trajectory: holding at rest for {self.config.settle_s:g} s")
-        speeds = np.linalg.norm(self.state.velocities_enu()[members], axis=1) if members.size else np.zeros(1)
+        speeds = np.linalg.norm(self._velocities()[members], axis=1) if members.size else np.zeros(1)
         fastest = float(speeds.max())
         at_rest = held_s >= self.config.settle_s and fastest < self.config.rest_speed_mps
         reason = self._end_gate(now_s, at_rest)

@@ -85,10 +85,10 @@ class Fleet:
 
 
 def _flying(fleet: Fleet, links: Links, phase: Phase = Phase.FORMATION,
-            end_gate: EndGate = land_when_at_rest) -> Sequencer:
+            end_gate: EndGate = land_when_at_rest, velocities: Callable[[], np.ndarray] | None = None) -> Sequencer:
     """A sequencer past connect/OFFBOARD/arm, every vehicle commanded and seen in OFFBOARD."""
     fleet.all(0.0)
-    sequencer = Sequencer(fleet.config, fleet.state, links, end_gate=end_gate)
+    sequencer = Sequencer(fleet.config, fleet.state, links, end_gate=end_gate, velocities=velocities)
     sequencer.step(0.0)  # connect: every vehicle is ready
     assert sequencer.phase is Phase.STREAM
     for track in sequencer.tracks:
@@ -597,6 +597,27 @@ def test_at_the_mission_end_the_formation_holds_at_rest_before_it_lands(tmp_path
         assert sequencer.phase is Phase.LAND
 
     _run(tmp_path, at_rest_at_once)
+
+
+def test_the_rest_checks_judge_the_laws_velocities_not_the_reported_ones(tmp_path: Path) -> None:
+    """PX4 SIH reports a hover's velocity with a steady bias against its own positions (measured
+    (0.14, 0.10, -0.11) m/s, 0.29 m/s median speed, while the positions moved at 0.11 m/s): judged
+    on it, every real-PX4 end held the 10 s timeout. The law's velocities, corrected, are judged."""
+    corrected = np.full((3, 3), 0.05)
+
+    def check(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links, velocities=lambda: corrected)
+        fleet.velocities[:] = (0.14, 0.10, -0.11)  # reported: 0.21 m/s, above rest_speed_mps
+        for at_s in (30.0, 31.9):
+            fleet.all(at_s)
+            sequencer.step(at_s)
+            assert sequencer.phase is Phase.FORMATION, at_s
+        fleet.all(32.0)
+        sequencer.step(32.0)
+        assert sequencer.phase is Phase.LAND and sequencer.record.settle["reason"] == "at rest"
+        assert sequencer.record.settle["max_speed_mps"] == pytest.approx(0.05 * 3 ** 0.5)
+
+    _run(tmp_path, check)
 
 
 def test_an_end_gate_holds_the_formation_until_it_agrees_or_the_hold_times_out(tmp_path: Path) -> None:
