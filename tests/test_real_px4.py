@@ -218,6 +218,32 @@ def test_a_mode_change_by_another_client_is_respected(px4_fleet: Path, tmp_path:
     assert roles["px4_0"] == "landed" and roles["px4_2"] == "landed", roles
 
 
+AGENT_NAMES = ("px4_0", "px4_1", "px4_2")
+
+
+def _start_agents(broker: tuple[str, int], tmp_path: Path, duration_s: float, fleet: str,
+                  on_disconnect: str = "land") -> dict[str, subprocess.Popen[str]]:
+    """One ``ftf-offboard agent`` per real PX4 (sitl/px4_sitl_3.toml, ``duration_s`` of formation,
+    ``failsafe.on_disconnect``, an [mqtt] table for ``broker``); logs in tmp_path/NAME."""
+    host, port = broker
+    config = tmp_path / "agents.toml"
+    text = CONFIG.read_text().replace("duration_s = 60.0", f"duration_s = {duration_s}")
+    assert 'on_disconnect = "land"' in text
+    config.write_text(text.replace('on_disconnect = "land"', f'on_disconnect = "{on_disconnect}"')
+                      + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "{fleet}"\n')
+    return {name: subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "agent", str(config), "--vehicle", name,
+                                    "--out", str(tmp_path / name), "--quiet"], text=True, stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, start_new_session=True) for name in AGENT_NAMES}
+
+
+def _last_seconds_error_m(run_dir: Path, seconds: float) -> float:
+    """max ‖e_i‖ over the last ``seconds`` of the agent's formation phase, from its log."""
+    rows = [r for r in _rows(run_dir) if r["phase"] == "formation" and r["role"] == "commanded"]
+    tau = np.array([float(r["time_s"]) for r in rows])
+    errors = np.array([math.dist((0.0, 0.0, 0.0), [float(r[k]) for k in ("ex_m", "ey_m", "ez_m")]) for r in rows])
+    return float(errors[tau >= tau[-1] - seconds].max())
+
+
 def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosquitto_broker: tuple[str, int],
                                                           tmp_path: Path) -> None:
     """sitl/px4_sitl_3.toml with an [mqtt] table (40 s of formation), one ``ftf-offboard agent``
@@ -225,14 +251,8 @@ def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosqu
     land disarmed with exit 0, each holds its slot as the one-process supervisor does, and
     they land together at the end (agreed over the bus: one landing on its own once left the
     path's middle vehicle flying 10 s with no neighbour, and it drifted to 0.3 m)."""
-    host, port = mosquitto_broker
-    config = tmp_path / "agents.toml"
-    config.write_text(CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 40.0")
-                      + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "real-px4-agents"\n')
-    names = ("px4_0", "px4_1", "px4_2")
-    agents = {name: subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "agent", str(config), "--vehicle", name,
-                                      "--out", str(tmp_path / name), "--quiet"], text=True, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, start_new_session=True) for name in names}
+    names = AGENT_NAMES
+    agents = _start_agents(mosquitto_broker, tmp_path, 40.0, "real-px4-agents")
     codes = {name: _finish(agent) for name, agent in agents.items()}
     assert codes == dict.fromkeys(names, 0), {name: agent.stderr.read()[-1000:] for name, agent in agents.items()}
     held_s = {}
@@ -241,11 +261,42 @@ def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosqu
         assert summary["vehicles"][name]["role"] == "landed" and summary["vehicles"][name]["armed"] is False
         held_s[name] = summary["settle"]["land_s"] - summary["settle"]["start_s"]
         assert summary["convergence_monitor"]["findings"] == [], name
-        rows = [r for r in _rows(tmp_path / name) if r["phase"] == "formation" and r["role"] == "commanded"]
-        tau = np.array([float(r["time_s"]) for r in rows])
-        errors = np.array([math.dist((0.0, 0.0, 0.0), [float(r[k]) for k in ("ex_m", "ey_m", "ez_m")]) for r in rows])
-        assert errors[tau >= tau[-1] - 10.0].max() < STEADY_ERROR_BOUND_M, (name, errors[tau >= tau[-1] - 10.0].max())
+        error_m = _last_seconds_error_m(tmp_path / name, 10.0)
+        assert error_m < STEADY_ERROR_BOUND_M, (name, error_m)
     assert max(held_s.values()) - min(held_s.values()) < 0.3, f"the agents landed at different times: {held_s}"
+
+
+@pytest.mark.parametrize("policy", ["land", "repin"])
+def test_agents_cut_off_from_the_leader_land_or_are_repinned_on_real_px4(
+        px4_fleet: Path, mosquitto_broker: tuple[str, int], tmp_path: Path, policy: str) -> None:
+    """px4_0, the only pinned vehicle, lands (its agent SIGTERMed) 2 s into a 30 s formation:
+    px4_1 and px4_2 reach the leader through nobody. Under the shipped config's
+    ``on_disconnect = "land"`` both land (exit 1: a failsafe acted); under ``"repin"`` each agent
+    pins its vehicle to the leader and both hold their slots as the intact formation does
+    (before, they flew p̈_d with no position feedback), and px4_0 having voted ``out``, the two
+    land together at rest at the end (exit 0)."""
+    agents = _start_agents(mosquitto_broker, tmp_path, 30.0, f"real-px4-agents-cut-off-{policy}", policy)
+    _wait_for_formation(tmp_path / "px4_0", agents["px4_0"], 2.0)
+    os.killpg(agents["px4_0"].pid, signal.SIGTERM)
+    codes = {name: _finish(agent) for name, agent in agents.items()}
+    survivors = 1 if policy == "land" else 0
+    assert codes == {"px4_0": 130, "px4_1": survivors, "px4_2": survivors}, {
+        name: agent.stderr.read()[-1000:] for name, agent in agents.items()}
+    held_s = {}
+    for name in ("px4_1", "px4_2"):
+        summary = json.loads((tmp_path / name / "run.json").read_text())
+        assert summary["vehicles"][name]["role"] == "landed" and summary["vehicles"][name]["armed"] is False
+        events = [event.split(": ", 1)[1] for event in summary["events"] if "cut off" in event]
+        if policy == "land":
+            assert events == [f"{name} landing: cut off from the leader (no pinned vehicle within reach)"], events
+            continue
+        assert events == [f"{name} cut off from the leader (no pinned vehicle within reach): pinned to the leader"], events
+        assert summary["agent"]["end_votes"]["px4_0"] == "out", summary["agent"]
+        held_s[name] = summary["settle"]["land_s"] - summary["settle"]["start_s"]
+        error_m = _last_seconds_error_m(tmp_path / name, 10.0)
+        assert error_m < STEADY_ERROR_BOUND_M, (name, error_m)
+    if held_s:
+        assert max(held_s.values()) - min(held_s.values()) < 0.3, f"the agents landed at different times: {held_s}"
 
 
 def test_needed_telemetry_streams_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:
