@@ -10,7 +10,8 @@ import asyncio
 import contextlib
 import logging
 from collections import Counter
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from ftf_offboard.bus.agent import HeardVehicles, NeighbourStates
 from ftf_offboard.bus.bridge_address import BrokerAddress
@@ -35,6 +36,8 @@ from ftf_offboard.bus.session import MqttSession
 from ftf_offboard.bus.topics import Topics
 
 log = logging.getLogger(__name__)
+
+Announcement = TypeVar("Announcement", ReadyPayload, EndPayload)
 
 MAX_QUEUED = 100
 """Operator commands (and hold/resume proposals) waiting for the agent beyond this are dropped."""
@@ -136,46 +139,41 @@ class AgentLink(MqttSession):
         taken, self.clock_changes = self.clock_changes, []
         return taken
 
-    def _handle_ready(self, topic: str, agent: str, payload: Any) -> None:
+    def _announcement(self, topic: str, name: str, payload: Any, decode: Callable[[str, Any], Announcement],
+                      what: str) -> Announcement | None:
+        """A ready time or end vote decoded from ``payload``, or None (counted and logged) when it
+        does not parse, names another vehicle than its topic's, one outside the formation (so no
+        forger can grow the tables), or a time outside the window."""
         try:
-            ready = decode_ready(topic, payload)
+            announcement = decode(topic, payload)
         except PayloadError as error:
             self.rejected += 1
             log.warning("%s", error)
-            return
-        if ready.name != agent:
+            return None
+        if announcement.name != name:
             self.rejected += 1
-            log.warning("mqtt %s: field 'name' is %r, not the topic's agent", topic, ready.name)
-            return
-        if not self.plausible_ready_time(ready.time_s):
+            log.warning("mqtt %s: field 'name' is %r, not the topic's vehicle", topic, announcement.name)
+            return None
+        if name not in self.spec.fleet:
             self.rejected += 1
-            log.warning("mqtt %s: ready time %g s is outside [now - %g s, now + %g s]", topic, ready.time_s,
-                        self.ready_max_age_s, self.neighbours.max_skew_s)
-            return
-        self.ready_times[agent] = ready.time_s
+            log.warning("mqtt %s: %r is no vehicle of this formation", topic, name)
+            return None
+        if not self.plausible_ready_time(announcement.time_s):
+            self.rejected += 1
+            log.warning("mqtt %s: %s time %g s is outside [now - %g s, now + %g s]", topic, what,
+                        announcement.time_s, self.ready_max_age_s, self.neighbours.max_skew_s)
+            return None
+        return announcement
+
+    def _handle_ready(self, topic: str, agent: str, payload: Any) -> None:
+        ready = self._announcement(topic, agent, payload, decode_ready, "ready")
+        if ready is not None:
+            self.ready_times[agent] = ready.time_s
 
     def _handle_end(self, topic: str, vehicle: str, payload: Any) -> None:
-        try:
-            end = decode_end(topic, payload)
-        except PayloadError as error:
-            self.rejected += 1
-            log.warning("%s", error)
-            return
-        if end.name != vehicle:
-            self.rejected += 1
-            log.warning("mqtt %s: field 'name' is %r, not the topic's vehicle", topic, end.name)
-            return
-        if vehicle not in self.spec.fleet:
-            self.rejected += 1
-            log.warning("mqtt %s: %r is no vehicle of this formation", topic, vehicle)
-            return
-        if not self.plausible_ready_time(end.time_s):
-            self.rejected += 1
-            log.warning("mqtt %s: vote time %g s is outside [now - %g s, now + %g s]", topic, end.time_s,
-                        self.ready_max_age_s, self.neighbours.max_skew_s)
-            return
+        end = self._announcement(topic, vehicle, payload, decode_end, "vote")
         held = self.end_votes.get(vehicle)
-        if held is None or end.time_s >= held.time_s:
+        if end is not None and (held is None or end.time_s >= held.time_s):
             self.end_votes[vehicle] = end
 
     def plausible_ready_time(self, time_s: float) -> bool:

@@ -191,6 +191,21 @@ def _field(topic: str, data: dict[str, Any], name: str, kind: type, required: bo
     return value
 
 
+def _only_fields(topic: str, data: dict[str, Any], allowed: set[str]) -> None:
+    """Refuse a payload with fields outside ``allowed``, naming them."""
+    unknown = set(data) - allowed
+    if unknown:
+        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
+
+
+def _one_of(topic: str, data: dict[str, Any], name: str, choices: tuple[str, ...]) -> str:
+    """The required string field ``name``, one of ``choices``."""
+    value = _field(topic, data, name, str)
+    if value not in choices:
+        raise PayloadError(f"mqtt {topic}: field '{name}' must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
 def _vector(topic: str, data: dict[str, Any], name: str) -> np.ndarray:
     value = data.get(name)
     if (
@@ -270,9 +285,7 @@ def _acceleration(topic: str, data: dict[str, Any]) -> np.ndarray | None:
 def decode_command(topic: str, payload: bytes | bytearray | str, vehicles: tuple[str, ...] | None = None) -> CommandPayload:
     """Parse and validate a command; ``vehicles`` (names in the config) checks the target."""
     data = _load(topic, payload)
-    command = _field(topic, data, "command", str)
-    if command not in COMMANDS:
-        raise PayloadError(f"mqtt {topic}: field 'command' must be one of {', '.join(COMMANDS)}, got {command!r}")
+    command = _one_of(topic, data, "command", COMMANDS)
     vehicle = _field(topic, data, "vehicle", str, required=False)
     if command == "leave" and vehicle is None:
         raise PayloadError(f"mqtt {topic}: command 'leave' needs field 'vehicle'")
@@ -280,9 +293,7 @@ def decode_command(topic: str, payload: bytes | bytearray | str, vehicles: tuple
         raise PayloadError(f"mqtt {topic}: command {command!r} is for the whole formation: no field 'vehicle'")
     if vehicle is not None and vehicles is not None and vehicle not in vehicles:
         raise PayloadError(f"mqtt {topic}: field 'vehicle' names no vehicle of this formation: {vehicle!r}")
-    unknown = set(data) - {"command", "vehicle"}
-    if unknown:
-        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
+    _only_fields(topic, data, {"command", "vehicle"})
     return CommandPayload(command=command, vehicle=vehicle)
 
 
@@ -294,9 +305,7 @@ def encode_ready(ready: ReadyPayload) -> bytes:
 def decode_ready(topic: str, payload: bytes | bytearray | str) -> ReadyPayload:
     """Parse and validate an agent's ready announcement received on ``topic``."""
     data = _load(topic, payload)
-    unknown = set(data) - {"name", "t"}
-    if unknown:
-        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
+    _only_fields(topic, data, {"name", "t"})
     return ReadyPayload(name=_field(topic, data, "name", str), time_s=_field(topic, data, "t", float))
 
 
@@ -309,13 +318,8 @@ def encode_clock_change(change: ClockChangePayload) -> bytes:
 def decode_clock_change(topic: str, payload: bytes | bytearray | str) -> ClockChangePayload:
     """Parse and validate an agent's hold/resume proposal received on ``topic``."""
     data = _load(topic, payload)
-    unknown = set(data) - {"name", "command", "t"}
-    if unknown:
-        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
-    command = _field(topic, data, "command", str)
-    if command not in FORMATION_COMMANDS:
-        raise PayloadError(f"mqtt {topic}: field 'command' must be one of {', '.join(FORMATION_COMMANDS)}, "
-                           f"got {command!r}")
+    _only_fields(topic, data, {"name", "command", "t"})
+    command = _one_of(topic, data, "command", FORMATION_COMMANDS)
     return ClockChangePayload(name=_field(topic, data, "name", str), command=command,
                               time_s=_field(topic, data, "t", float))
 
@@ -329,10 +333,6 @@ def encode_end(end: EndPayload) -> bytes:
 def decode_end(topic: str, payload: bytes | bytearray | str) -> EndPayload:
     """Parse and validate an agent's end-of-mission vote received on ``topic``."""
     data = _load(topic, payload)
-    unknown = set(data) - {"name", "vote", "t"}
-    if unknown:
-        raise PayloadError(f"mqtt {topic}: unknown field(s) {', '.join(sorted(unknown))}")
-    vote = _field(topic, data, "vote", str)
-    if vote not in END_VOTES:
-        raise PayloadError(f"mqtt {topic}: field 'vote' must be one of {', '.join(END_VOTES)}, got {vote!r}")
-    return EndPayload(name=_field(topic, data, "name", str), time_s=_field(topic, data, "t", float), vote=vote)
+    _only_fields(topic, data, {"name", "vote", "t"})
+    return EndPayload(name=_field(topic, data, "name", str), time_s=_field(topic, data, "t", float),
+                      vote=_one_of(topic, data, "vote", END_VOTES))

@@ -599,6 +599,14 @@ def test_at_the_mission_end_the_formation_holds_at_rest_before_it_lands(tmp_path
     _run(tmp_path, at_rest_at_once)
 
 
+def _hold_through(fleet: Fleet, sequencer: Sequencer, times_s: tuple[float, ...]) -> None:
+    """Tick at each of ``times_s`` with fresh samples; the formation must still be flying."""
+    for at_s in times_s:
+        fleet.all(at_s)
+        sequencer.step(at_s)
+        assert sequencer.phase is Phase.FORMATION and not sequencer.landing_at_the_end, at_s
+
+
 def test_the_rest_checks_judge_the_laws_velocities_not_the_reported_ones(tmp_path: Path) -> None:
     """PX4 SIH reports a hover's velocity with a steady bias against its own positions (measured
     (0.14, 0.10, -0.11) m/s, 0.29 m/s median speed, while the positions moved at 0.11 m/s): judged
@@ -608,10 +616,7 @@ def test_the_rest_checks_judge_the_laws_velocities_not_the_reported_ones(tmp_pat
     def check(fleet: Fleet, links: Links) -> None:
         sequencer = _flying(fleet, links, velocities=lambda: corrected)
         fleet.velocities[:] = (0.14, 0.10, -0.11)  # reported: 0.21 m/s, above rest_speed_mps
-        for at_s in (30.0, 31.9):
-            fleet.all(at_s)
-            sequencer.step(at_s)
-            assert sequencer.phase is Phase.FORMATION, at_s
+        _hold_through(fleet, sequencer, (30.0, 31.9))
         fleet.all(32.0)
         sequencer.step(32.0)
         assert sequencer.phase is Phase.LAND and sequencer.record.settle["reason"] == "at rest"
@@ -634,10 +639,7 @@ def test_an_end_gate_holds_the_formation_until_it_agrees_or_the_hold_times_out(t
 
     def agreed(fleet: Fleet, links: Links) -> None:
         sequencer = _flying(fleet, links, end_gate=votes_say(lambda now_s: "uav9 began its landing" if now_s > 33 else None))
-        for at_s in (29.9, 30.0, 32.0, 33.0):
-            fleet.all(at_s)
-            sequencer.step(at_s)
-            assert sequencer.phase is Phase.FORMATION and not sequencer.landing_at_the_end, at_s
+        _hold_through(fleet, sequencer, (29.9, 30.0, 32.0, 33.0))
         assert asked == [(30.0, False), (32.0, True), (33.0, True)]
         fleet.all(33.5)
         sequencer.step(33.5)
@@ -648,14 +650,12 @@ def test_an_end_gate_holds_the_formation_until_it_agrees_or_the_hold_times_out(t
 
     def never(fleet: Fleet, links: Links) -> None:
         sequencer = _flying(fleet, links, end_gate=votes_say(lambda now_s: None))
-        for at_s in (30.0, 41.9):
-            fleet.all(at_s)
-            sequencer.step(at_s)
-            assert sequencer.phase is Phase.FORMATION, at_s
+        _hold_through(fleet, sequencer, (30.0, 41.9))
         fleet.all(42.0)
         sequencer.step(42.0)
         assert sequencer.phase is Phase.LAND and sequencer.record.settle["reason"] == "timeout"
-        assert any("not every vehicle at rest 10 s after the settle time (the fastest here 0.00 m/s" in event for event in sequencer.record.events)
+        timeout = "not every vehicle at rest 10 s after the settle time (the fastest here 0.00 m/s"
+        assert any(timeout in event for event in sequencer.record.events), sequencer.record.events
 
     _run(tmp_path, never)
 
