@@ -399,6 +399,37 @@ def test_a_mixed_fleet_of_real_ardupilot_and_a_builtin_px4_vehicle(fleet: Fleet,
     assert series.worst_error_m[last].max() < MIXED_ERROR_BOUND_M, series.worst_error_m[last].max()
 
 
+def test_distributed_agents_fly_the_formation_on_real_ardupilot(fleet: Fleet, mosquitto_broker: tuple[str, int],
+                                                               tmp_path: Path) -> None:
+    """The config with an [mqtt] table (30 s of formation), one ``ftf-offboard agent`` per real
+    ArduPilot on a real mosquitto: each knows the others only from the broker, all land
+    disarmed with exit 0, each holds its slot within the fly bound over the last 10 s, and
+    they land together (agreed over the bus)."""
+    host, port = mosquitto_broker
+    config = tmp_path / "agents.toml"
+    text = fleet.config.read_text()
+    assert "duration_s = 60.0" in text
+    config.write_text(text.replace("duration_s = 60.0", "duration_s = 30.0")
+                      + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "real-ardupilot-agents"\n')
+    names = [f"ap_{k}" for k in range(COUNT)]
+    agents = {name: subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "agent", str(config), "--vehicle", name,
+                                      "--out", str(tmp_path / name), "--quiet"], text=True, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, start_new_session=True) for name in names}
+    codes = {name: _finish(agent) for name, agent in agents.items()}
+    assert codes == dict.fromkeys(names, 0), {name: agent.stderr.read()[-1000:] for name, agent in agents.items()}
+    held_s = {}
+    for name in names:
+        summary = json.loads((tmp_path / name / "run.json").read_text())
+        vehicle = summary["vehicles"][name]
+        assert vehicle["role"] == "landed" and vehicle["armed"] is False and vehicle["last_mode"] == "LAND", vehicle
+        assert summary["convergence_monitor"]["findings"] == [], name
+        held_s[name] = summary["settle"]["land_s"] - summary["settle"]["start_s"]
+        series = formation_series(tmp_path / name)
+        last = series.tau_s >= series.tau_s[-1] - 10.0
+        assert series.worst_error_m[last].max() < STEADY_ERROR_BOUND_M, (name, series.worst_error_m[last].max())
+    assert max(held_s.values()) - min(held_s.values()) < 0.3, f"the agents landed at different times: {held_s}"
+
+
 def test_a_vehicle_lost_mid_formation_leaves_and_the_others_fly_on(fleet: Fleet, tmp_path: Path) -> None:
     """ap_2's SITL process is killed mid-formation (its TCP connection drops; the link keeps
     trying to connect again): ap_2 leaves as lost after the telemetry timeout, ap_0 and ap_1
