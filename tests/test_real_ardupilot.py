@@ -59,8 +59,8 @@ STEADY_ERROR_BOUND_M = 0.10
 PAIR_DISTANCE_BOUND_M = 0.10
 """|‖p_i − p_j‖ − ‖Δ_i − Δ_j‖| over the last 10 s, m (measured at most 0.017–0.044 m)."""
 AGENTS_STEADY_ERROR_BOUND_M = 0.25
-"""max‖e_i‖ over the last 10 s for the distributed agents, m: measured 0.038–0.072, 0.071–0.110
-and 0.116–0.211 m in three flights (a vertical offset of up to 0.16 m that ``fly`` does not
+"""max‖e_i‖ over the last 10 s for the distributed agents, m: measured 0.038–0.072, 0.071–0.110,
+0.116–0.211 and 0.105–0.186 m in four flights (a vertical offset of up to 0.16 m that ``fly`` does not
 have, not understood yet: docs/ardupilot.md, "Not done yet"); ``fly``'s own bound is 0.10 m."""
 MIXED_ERROR_BOUND_M = 0.10
 """max‖e_i‖ over the last 10 s with one built-in PX4 vehicle among real ArduPilot ones, m
