@@ -282,7 +282,7 @@ class AgentLaw:
         if key != self._hops_key:
             self._hops_key = key
             self._hops = np.full(len(self.spec.names), n)
-            self._hops[members] = hops_to_leader(self.spec, members, {name: hops for name, hops in key[1]})
+            self._hops[members] = hops_to_leader(self.spec, members, dict(key[1]))
         names = self.spec.names
         for k in members.tolist():
             if self._hops[k] < n:

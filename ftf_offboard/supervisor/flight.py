@@ -231,7 +231,7 @@ class Flight:
             links = await Links.open(config.vehicles, state, self.logs.tlogs)
             self.link_quality = LinkQualityMonitor(links.sequences(), self.names, policy_of(config.failsafe))
             sequencer = Sequencer(config, state, links, self.law.formation_gate, self.law.end_gate,
-                                  lambda: state.velocities_enu() + self.velocity_bias.bias)
+                                  lambda: self._law_velocities(state))
             self._sequencer = sequencer
             self._install_signals(sequencer)
             flying = sequencer
@@ -287,7 +287,7 @@ class Flight:
         internal_error: Exception | None = None
         while not sequencer.finished:
             await self.law.before_tick(now, state, sequencer, OwnMotion(
-                state.velocities_enu() + self.velocity_bias.bias, self.compensator.achieved_acceleration()))
+                self._law_velocities(state), self.compensator.achieved_acceleration()))
             try:
                 started_s, started_cpu_s = time.perf_counter(), time.thread_time()
                 phase = sequencer.phase
@@ -381,6 +381,11 @@ class Flight:
             self._sequencer.abort(f"convergence monitor: {text}", self._now_s)
         else:
             self._sequencer.report(f"convergence monitor: {text}", self._now_s)
+
+    def _law_velocities(self, state: FleetState) -> np.ndarray:
+        """``(n, 3)`` the reported velocities corrected by the latest bias against the reported
+        positions (:class:`VelocityBias`): what the law, the rest checks and the agents' states use."""
+        return state.velocities_enu() + self.velocity_bias.bias
 
     def _setpoints(self, plan: TickPlan, state: FleetState, sequencer: Sequencer, now: float) -> Setpoints | None:
         vehicles = plan.vehicles
