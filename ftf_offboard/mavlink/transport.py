@@ -320,9 +320,13 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             )
 
     def _remember_peer(self, addr: Address) -> None:
+        """Note ``addr`` as heard now. :attr:`peers` is kept in order of last hearing (a peer
+        heard again moves to the end), so the one forgotten at the limit is the first: O(1) per
+        datagram, where a search for the oldest cost ~4 µs on every datagram of a shared port
+        with more vehicles than the limit."""
         peers = self.peers
-        if addr not in peers and len(peers) >= _PEER_LIMIT:
-            del peers[min(peers, key=peers.__getitem__)]
+        if peers.pop(addr, None) is None and len(peers) >= _PEER_LIMIT:
+            del peers[next(iter(peers))]
         peers[addr] = time.monotonic()
 
     def pack(self, message: Any) -> bytes:

@@ -11,7 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ftf_offboard.errors import UsageError
-from ftf_offboard.mavlink.transport import MavlinkEndpoint, new_codec
+from ftf_offboard.mavlink.transport import _PEER_LIMIT, MavlinkEndpoint, new_codec
 
 LOCALHOST = "127.0.0.1"
 
@@ -65,6 +65,38 @@ def test_messages_flow_both_ways_and_peers_are_learned(udp_ports: Any) -> None:
         assert client_inbox.messages[0][0].custom_mode == 196608
         assert server.counters.messages_received == 1 and server.counters.rejected == 0
         client.close(), server.close()
+
+    asyncio.run(scenario())
+
+
+def test_at_the_peer_limit_the_peer_heard_longest_ago_is_forgotten(udp_ports: Any) -> None:
+    """More senders than the endpoint remembers (a shared port of a large fleet, or spoofing):
+    the peers stay at the limit, a peer heard again is kept, the one unheard longest goes."""
+    async def scenario() -> None:
+        port = udp_ports(1)
+        inbox = Inbox()
+        server = await MavlinkEndpoint.open(source_system=1, source_component=1, on_message=inbox,
+                                            local=(LOCALHOST, port))
+        clients = [await MavlinkEndpoint.open(source_system=2 + k, source_component=1, on_message=Inbox(),
+                                              remote=(LOCALHOST, port)) for k in range(_PEER_LIMIT + 2)]
+        addresses = [(LOCALHOST, client.local_address[1]) for client in clients]
+
+        async def heard(k: int) -> None:
+            clients[k].send(_heartbeat(clients[k].codec))
+            await inbox.wait_for(len(inbox.messages) + 1)
+
+        for k in range(_PEER_LIMIT):
+            await heard(k)
+        assert list(server.peers) == addresses[:_PEER_LIMIT]
+        await heard(0)  # heard again: now the most recent
+        await heard(_PEER_LIMIT)  # one over the limit: the first heard and not since (client 1) goes
+        assert len(server.peers) == _PEER_LIMIT
+        assert addresses[1] not in server.peers and addresses[0] in server.peers
+        await heard(_PEER_LIMIT + 1)
+        assert addresses[2] not in server.peers
+        assert list(server.peers)[-3:] == [addresses[0], addresses[_PEER_LIMIT], addresses[_PEER_LIMIT + 1]]
+        for endpoint in (server, *clients):
+            endpoint.close()
 
     asyncio.run(scenario())
 
