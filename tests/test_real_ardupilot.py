@@ -58,10 +58,11 @@ STEADY_ERROR_BOUND_M = 0.10
 (measured 0.050–0.070 m)."""
 PAIR_DISTANCE_BOUND_M = 0.10
 """|‖p_i − p_j‖ − ‖Δ_i − Δ_j‖| over the last 10 s, m (measured at most 0.017–0.044 m)."""
-AGENTS_STEADY_ERROR_BOUND_M = 0.25
-"""max‖e_i‖ over the last 10 s for the distributed agents, m: measured 0.038–0.072, 0.071–0.110,
-0.116–0.211 and 0.105–0.186 m in four flights (a vertical offset of up to 0.16 m that ``fly`` does not
-have, not understood yet: docs/ardupilot.md, "Not done yet"); ``fly``'s own bound is 0.10 m."""
+AGENTS_STEADY_ERROR_BOUND_M = 0.12
+"""max‖e_i‖ over the last 10 s for the distributed agents, m: measured 0.028–0.079 m in five flights
+with the config's measured thrust lag (0 s). With PX4's 0.05 s the vertical command rang at 5–7 Hz,
+clipped at the thrust limits when the agents' samples were 12–16 ms old, and the vehicles sat up to
+0.2 m above their slots (0.105–0.287 m; docs/ardupilot.md, "The vertical loop")."""
 MIXED_ERROR_BOUND_M = 0.10
 """max‖e_i‖ over the last 10 s with one built-in PX4 vehicle among real ArduPilot ones, m
 (measured 0.048 m)."""
@@ -196,8 +197,39 @@ class _Observer:
         self.link.mav.command_long_send(self.system_id, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
                                         mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0, 0, 0, 0, 0)
 
+    def position_enu(self, k: int, timeout_s: float = 10.0) -> tuple[float, float]:
+        """Vehicle k's horizontal position from LOCAL_POSITION_NED, in the config's frame (the
+        origin at vehicle 0's home, vehicle k's home :data:`SPACING_M`·k East of it), m."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            message = self.link.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+            if message is not None and message.get_srcSystem() == self.system_id:
+                return SPACING_M * k + message.y, message.x
+        raise AssertionError(f"no LOCAL_POSITION_NED from vehicle {k} within {timeout_s:g} s")
+
     def close(self) -> None:
         self.link.close()
+
+
+def _clear_start_enu(fleet: Fleet, flying: tuple[int, int], clearance_m: float = 3.0) -> tuple[float, float]:
+    """A ground point ``clearance_m`` or more from where real vehicles ``flying`` stand now,
+    beside the middle of the two: the earlier flights (a killed supervisor's ArduPilot drifts
+    freely) leave them anywhere, once within 1 m of the third vehicle's home."""
+    positions = []
+    for k in flying:
+        try:
+            observer = _Observer(fleet, k)
+        except ConnectionRefusedError:  # SITL opens its second port once a client took the first:
+            positions.append(np.array([SPACING_M * k, 0.0]))  # nothing has flown, it is at home
+            continue
+        try:
+            positions.append(np.array(observer.position_enu(k)))
+        finally:
+            observer.close()
+    middle, across = 0.5 * (positions[0] + positions[1]), positions[1] - positions[0]
+    normal = np.array([-across[1], across[0]]) / max(float(np.linalg.norm(across)), 1e-6)
+    x, y = middle + clearance_m * normal
+    return float(x), float(y)
 
 
 def _land_and_wait_disarmed(fleet: Fleet, timeout_s: float = 90.0) -> None:
@@ -394,7 +426,7 @@ def test_a_refused_arm_is_reported_with_ardupilots_own_words(fleet: Fleet, tmp_p
 
 def test_a_mixed_fleet_of_real_ardupilot_and_a_builtin_px4_vehicle(fleet: Fleet, tmp_path: Path) -> None:
     """ap_0 and ap_1 real ArduPilot over TCP, and the third vehicle a built-in PX4 vehicle over
-    UDP (PX4's personality and inner loop, at ap_2's home, real time): one formation, one law,
+    UDP (PX4's personality and inner loop, 3 m beside where ap_0 and ap_1 stand, real time): one formation, one law,
     each vehicle through its own adapter; all land and disarm, exit 0, and the formation holds."""
     vehicle_port = free_udp_port_block(1)
     bind_port = free_udp_port_block(1, avoid=(vehicle_port,))
@@ -406,9 +438,10 @@ def test_a_mixed_fleet_of_real_ardupilot_and_a_builtin_px4_vehicle(fleet: Fleet,
     config = tmp_path / "mixed.toml"
     config.write_text(text)
     lat, lon = HOME_LAT_DEG, HOME_LON_DEG + fleet.first * SPACING_M / (111320 * math.cos(math.radians(HOME_LAT_DEG)))
+    start_x, start_y = _clear_start_enu(fleet, (0, 1))
     sim = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", "1", "--target-base-port",
                             str(vehicle_port), "--bind-base-port", str(bind_port), "--sysid-base", "200", "--gcs-port", "0",
-                            "--home", f"{lat:.9f},{lon:.9f},488", "--initial-positions", "6,0,0"],
+                            "--home", f"{lat:.9f},{lon:.9f},488", "--initial-positions", f"{start_x:.3f},{start_y:.3f},0"],
                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         assert sim.stdout is not None and sim.stdout.readline().startswith("ready:"), sim.stderr.read() if sim.stderr else ""
