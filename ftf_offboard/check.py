@@ -345,8 +345,9 @@ def _inner_loop_lines(config: FlightConfig) -> Iterator[str]:
     """The inner loop the law is tuned for, λ(L + B), and each mode's margins against it."""
     inner = config.inner_loop
     model = inner.model
+    thrust_delay = "" if model.thrust_delay_s is None else f", thrust dead time {model.thrust_delay_s:g} s"
     yield (f"inner loop: {inner.preset} (dead time {model.delay_s:g} s, tilt lag {model.tilt_time_constant_s:g} s, "
-           f"thrust lag {model.thrust_time_constant_s:g} s), prediction {'on' if inner.predict else 'off'}, "
+           f"thrust lag {model.thrust_time_constant_s:g} s{thrust_delay}), prediction {'on' if inner.predict else 'off'}, "
            f"disturbance observer {'on' if config.observer is not None else 'off'}, velocity "
            + (f"corrected to the positions over {inner.velocity_window_s:g} s" if inner.velocity_window_s > 0 else "as reported"))
     eigenvalues = graph_eigenvalues(config.graph)

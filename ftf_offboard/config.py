@@ -789,6 +789,7 @@ def _inner_loop(table: Table, vehicles: tuple[VehicleConfig, ...]) -> InnerLoopC
         tilt_time_constant_s=table.number("tilt_time_constant_s", preset.tilt_time_constant_s, lag),
         thrust_time_constant_s=table.number("thrust_time_constant_s", preset.thrust_time_constant_s, lag),
         drag_per_s=table.number("drag_per_s", preset.drag_per_s, Range(0.0, 2.0)),
+        thrust_delay_s=table.optional_number("thrust_delay_s", lag),
     )
     predict = table.boolean("predict", preset_name != "ideal")
     velocity_window_s = table.number("velocity_window_s", VELOCITY_WINDOW_BY_PRESET_S[preset_name], Range(0.0, 5.0))

@@ -37,7 +37,7 @@ def test_every_key_of_the_schema_is_documented() -> None:
         "policy", "geofence_min_m", "geofence_max_m", "min_altitude_m", "max_speed_mps", "telemetry_timeout_s",
         "on_disconnect", "broker", "fleet", "prefix", "password_env", "password_file", "ca_file", "cert_file",
         "key_file", "signing_key_env", "signing_key_file", "preset", "delay_s", "tilt_time_constant_s",
-        "thrust_time_constant_s", "drag_per_s", "predict", "enabled", "rho1", "rho2", "rho3", "alpha",
+        "thrust_time_constant_s", "thrust_delay_s", "drag_per_s", "predict", "enabled", "rho1", "rho2", "rho3", "alpha",
         "max_disturbance_mps2", "tolerance_m", "deadline_s", "saturation_window_s", "saturation_fraction", "action",
         "assign_slots", "ramp_s", "settle_s", "rest_speed_mps", "min_separation_m", "separation_action",
         "max_rate_deg_s", "start_at_full_speed", "telemetry_streams",

@@ -55,7 +55,18 @@ def test_presets_horizons() -> None:
     assert set(INNER_LOOP_PRESETS) == {"px4", "ideal"}
 
 
+def test_a_vertical_dead_time_of_its_own_shortens_only_the_vertical_horizon() -> None:
+    """ArduPilot tilts after 0.05 s but sets the thrust at once: x and y keep delay + tilt lag,
+    z is its own dead time plus the thrust lag; without it z takes the common dead time."""
+    model = InnerLoopModel(delay_s=0.05, tilt_time_constant_s=0.11, thrust_time_constant_s=0.02, thrust_delay_s=0.0)
+    np.testing.assert_allclose(model.delays_s, [0.05, 0.05, 0.0])
+    np.testing.assert_allclose(model.horizons_s, [0.16, 0.16, 0.02])
+    np.testing.assert_allclose(InnerLoopModel(0.05, 0.11, 0.02).horizons_s, [0.16, 0.16, 0.07])
+
+
 @pytest.mark.parametrize("value", [-0.1, math.nan, 3.0])
 def test_model_rejects_implausible_constants(value: float) -> None:
     with pytest.raises(ValueError, match="delay_s"):
         InnerLoopModel(value, 0.1, 0.05)
+    with pytest.raises(ValueError, match="thrust_delay_s"):
+        InnerLoopModel(0.05, 0.1, 0.05, thrust_delay_s=value)

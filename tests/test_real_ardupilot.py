@@ -60,7 +60,8 @@ PAIR_DISTANCE_BOUND_M = 0.10
 """|‖p_i − p_j‖ − ‖Δ_i − Δ_j‖| over the last 10 s, m (measured at most 0.017–0.044 m)."""
 AGENTS_STEADY_ERROR_BOUND_M = 0.12
 """max‖e_i‖ over the last 10 s for the distributed agents, m: measured 0.028–0.079 m in five flights
-with the config's measured thrust lag (0 s). With PX4's 0.05 s the vertical command rang at 5–7 Hz,
+with the config's measured thrust lag (0 s), 0.034–0.065 m in two with its vertical dead time (0 s)
+too. With PX4's 0.05 + 0.05 s the vertical command rang at 5–7 Hz,
 clipped at the thrust limits when the agents' samples were 12–16 ms old, and the vehicles sat up to
 0.2 m above their slots (0.105–0.287 m; docs/ardupilot.md, "The vertical loop")."""
 MIXED_ERROR_BOUND_M = 0.10

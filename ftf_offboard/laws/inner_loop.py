@@ -30,23 +30,36 @@ class InnerLoopModel:
     """From commanded to achieved acceleration, per axis: dead time, then a first-order lag.
 
     Attributes:
-        delay_s: dead time between sending a setpoint and the autopilot acting on it, s.
+        delay_s: dead time between sending a setpoint and the autopilot acting on it, s (the
+            horizontal axes', and the vertical one's unless ``thrust_delay_s`` is given).
         tilt_time_constant_s: lag of the horizontal acceleration (the attitude loop), s.
         thrust_time_constant_s: lag of the vertical acceleration (the thrust response), s.
         drag_per_s: linear drag per unit mass, 1/s: the airframe decelerates by drag·v
             (PX4 SIH: SIH_KDV / SIH_MASS = 1 /s); 0 leaves all of it to the observer.
+        thrust_delay_s: dead time of the vertical acceleration, s; None: ``delay_s``. An
+            autopilot may tilt after a dead time but set the thrust at once (ArduPilot SITL:
+            its reported vz answers a thrust step within 5 ms).
     """
 
     delay_s: float
     tilt_time_constant_s: float
     thrust_time_constant_s: float
     drag_per_s: float = 0.0
+    thrust_delay_s: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("delay_s", "tilt_time_constant_s", "thrust_time_constant_s", "drag_per_s"):
+        for name in ("delay_s", "tilt_time_constant_s", "thrust_time_constant_s", "drag_per_s", "thrust_delay_s"):
             value = getattr(self, name)
+            if value is None and name == "thrust_delay_s":
+                continue
             if not (math.isfinite(value) and 0.0 <= value <= 2.0):
                 raise ValueError(f"InnerLoopModel: {name} must be in [0, 2], got {value}")
+
+    @property
+    def delays_s(self) -> np.ndarray:
+        """``(3,)`` dead times of the x, y and z axes, s."""
+        vertical = self.delay_s if self.thrust_delay_s is None else self.thrust_delay_s
+        return np.array([self.delay_s, self.delay_s, vertical])
 
     @property
     def time_constants_s(self) -> np.ndarray:
@@ -56,13 +69,13 @@ class InnerLoopModel:
 
     @property
     def horizons_s(self) -> np.ndarray:
-        """``(3,)`` how far ahead to predict each axis: the dead time plus that axis's lag, s.
+        """``(3,)`` how far ahead to predict each axis: that axis's dead time plus its lag, s.
 
         One horizon for all axes would over-predict the faster vertical one: with the modelled
         acceleration in the prediction, the command then feeds back on itself from one tick to
         the next (μ_k ≈ −K h a_k, a_k ≈ μ_(k−1)) and alternates sign when K·h exceeds about 1.
         """
-        return self.delay_s + self.time_constants_s
+        return self.delays_s + self.time_constants_s
 
 
 #: The paper's ideal inner loop: the achieved acceleration is μ at once; nothing to compensate.

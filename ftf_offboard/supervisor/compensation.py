@@ -181,11 +181,17 @@ class InnerLoopCompensator:
 
     def _command_in_effect(self, now_s: float) -> np.ndarray:
         """The acceleration commanded one dead time before ``now_s`` (the latest one sent by
-        then), for every vehicle."""
-        cutoff = now_s - self.model.delay_s
-        while self._commands and self._commands[0][0] <= cutoff:
+        then), for every vehicle, each axis after its own dead time."""
+        cutoffs = now_s - self.model.delays_s
+        while self._commands and self._commands[0][0] <= cutoffs.min():
             self._latest_command = self._commands.popleft()[1]
-        return self._latest_command
+        in_effect = self._latest_command
+        for sent_s, command in self._commands:
+            arrived = sent_s <= cutoffs
+            if not arrived.any():
+                break
+            in_effect = np.where(arrived, command, in_effect)
+        return in_effect
 
     def compensation(self, vehicles: np.ndarray, leader_velocity: np.ndarray) -> Compensation:
         """The leads, and the acceleration ``vehicles`` will get that the law does not command:

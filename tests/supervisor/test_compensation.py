@@ -7,8 +7,10 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ftf_offboard.config import ConvergenceMonitorConfig, load_config
+from ftf_offboard.errors import UsageError
 from ftf_offboard.laws import ObserverGains
 from ftf_offboard.laws.inner_loop import PX4_INNER_LOOP, InnerLoopModel
 from ftf_offboard.supervisor.compensation import InnerLoopCompensator, VelocityBias
@@ -65,6 +67,28 @@ def test_prediction_uses_the_commands_already_sent() -> None:
     np.testing.assert_allclose(velocities, command * horizons, atol=1e-6)
     np.testing.assert_allclose(positions, 0.5 * command * horizons ** 2, atol=1e-6)
     np.testing.assert_allclose(compensator.compensation(np.array([0]), np.zeros(3)).leads_s, horizons)
+
+
+def test_each_axis_acts_on_the_command_sent_its_own_dead_time_ago() -> None:
+    """Tilt dead time 0.06 s, thrust at once, no lags: a command sent at t = 0.1 s is the
+    modelled vertical acceleration from 0.1 s on and the horizontal one only from 0.16 s on,
+    after which both follow it."""
+    model = InnerLoopModel(delay_s=0.06, tilt_time_constant_s=0.0, thrust_time_constant_s=0.0, thrust_delay_s=0.0)
+    compensator = InnerLoopCompensator(1, model, None, 3.0)
+    compensator.start(np.array([0]), np.zeros((1, 3)), np.array([0.0]))
+    compensator.advance(0.0, np.zeros((1, 3)), np.array([5.0]))
+    seen = {}
+    for k in range(1, 11):
+        now = k * PERIOD_S
+        if k == 5:
+            compensator.command(now, np.array([0]), np.array([[1.0, -1.0, 2.0]]))
+        compensator.advance(now, np.zeros((1, 3)), np.array([5.0]))
+        seen[k] = compensator.achieved_acceleration()[0].copy()
+    np.testing.assert_array_equal(seen[4], [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(seen[5], [0.0, 0.0, 2.0])
+    np.testing.assert_array_equal(seen[7], [0.0, 0.0, 2.0])
+    np.testing.assert_array_equal(seen[8], [1.0, -1.0, 2.0])
+    np.testing.assert_array_equal(seen[10], [1.0, -1.0, 2.0])
 
 
 def test_without_prediction_the_state_is_unchanged() -> None:
@@ -201,3 +225,16 @@ def test_the_velocity_window_defaults_by_inner_loop_preset() -> None:
     assert load_config(repository / "sitl" / "px4_sitl_3.toml", probe_ports=False).inner_loop.velocity_window_s == 0.25
     section4 = load_config(repository / "ftf_offboard" / "data" / "section4.toml", probe_ports=False)
     assert section4.inner_loop.velocity_window_s == 0.0
+
+
+def test_the_ardupilot_config_predicts_the_vertical_axis_with_its_own_measured_answer(tmp_path: Path) -> None:
+    """sitl/ardupilot_sitl_3.toml: the thrust answers at once (no vertical dead time, no lag),
+    the tilt keeps PX4's 0.05 + 0.11 s; a thrust dead time out of range is refused, naming it."""
+    repository = Path(__file__).resolve().parents[2]
+    text = (repository / "sitl" / "ardupilot_sitl_3.toml").read_text()
+    config = load_config(repository / "sitl" / "ardupilot_sitl_3.toml", probe_ports=False)
+    np.testing.assert_allclose(config.inner_loop.model.horizons_s, [0.16, 0.16, 0.0])
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("thrust_delay_s = 0.0", "thrust_delay_s = -0.1"))
+    with pytest.raises(UsageError, match=r"control\.inner_loop\.thrust_delay_s"):
+        load_config(bad, probe_ports=False)
