@@ -96,9 +96,10 @@ async def measure(count: int, seconds: float, flying: bool, compiled: bool = Tru
     await swarm.start(run_clock=False)
     try:
         if formation_streams:
+            intervals_us = formation_stream_intervals_us()
             for vehicle in swarm.vehicles:
                 for link in vehicle.links:
-                    for message_id, interval_us in formation_stream_intervals_us().items():
+                    for message_id, interval_us in intervals_us.items():
                         link.schedule.set_interval(message_id, interval_us, swarm.clock.now_us)
         if flying:
             for commander in swarm.fleet.commanders:

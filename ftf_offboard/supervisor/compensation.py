@@ -183,7 +183,8 @@ class InnerLoopCompensator:
         """The acceleration commanded one dead time before ``now_s`` (the latest one sent by
         then), for every vehicle, each axis after its own dead time."""
         cutoffs = now_s - self.model.delays_s
-        while self._commands and self._commands[0][0] <= cutoffs.min():
+        earliest_cutoff = cutoffs.min()
+        while self._commands and self._commands[0][0] <= earliest_cutoff:
             self._latest_command = self._commands.popleft()[1]
         in_effect = self._latest_command
         for sent_s, command in self._commands:
