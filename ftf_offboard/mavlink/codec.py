@@ -285,6 +285,13 @@ def split_unsigned(datagram: bytes) -> list[bytes] | None:
     return frames
 
 
+def payload_layout(message_id: int) -> tuple[str, int]:
+    """The payload's ``struct`` format in wire order (``<Iffffff`` for ATTITUDE) and the
+    message's CRC_EXTRA byte; ValueError for an id the dialect does not define."""
+    layout = _required_layout(message_id)
+    return layout.unpacker.format, layout.crc_extra
+
+
 def message_from_wire_values(message_id: int, wire_values: Sequence[Any]) -> Any:
     """The pymavlink message object whose payload is ``wire_values`` (wire order, flattened)."""
     layout = _required_layout(message_id)

@@ -114,6 +114,11 @@ class TcpServerEndpoint:
             return
         deliver_stream_messages(counters, messages, self._on_message, peer)
 
+    @property
+    def signing(self) -> bool:
+        """Always False: TCP links are never signed."""
+        return False
+
     def pack(self, message: Any) -> bytes:
         """Encode ``message`` as an unsigned MAVLink 2 frame from this endpoint's ids, advancing
         the sequence (TCP links are never signed)."""

@@ -144,6 +144,22 @@ def _classify_rejection(reason: str) -> str:
     return "malformed"
 
 
+def _datagrams_of(frames: Sequence[bytes]) -> list[bytes]:
+    """Frames joined in order into datagrams of at most :data:`MAX_DATAGRAM_BYTES` (a frame is
+    never split; one longer than that goes alone)."""
+    datagrams: list[bytes] = []
+    datagram: list[bytes] = []
+    size = 0
+    for frame in frames:
+        if size + len(frame) > MAX_DATAGRAM_BYTES and datagram:
+            datagrams.append(b"".join(datagram))
+            datagram, size = [], 0
+        datagram.append(frame)
+        size += len(frame)
+    datagrams.append(b"".join(datagram))
+    return datagrams
+
+
 class MavlinkEndpoint(asyncio.DatagramProtocol):
     """A MAVLink 2 endpoint on one UDP socket.
 
@@ -383,19 +399,10 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         targets = self._targets(addr)
         if not targets:
             return
-        datagram: list[bytes] = []
-        size = 0
-        for frame in frames:
-            if size + len(frame) > MAX_DATAGRAM_BYTES and datagram:
-                joined = b"".join(datagram)
-                for target in targets:
-                    transport.sendto(joined, target)
-                datagram, size = [], 0
-            datagram.append(frame)
-            size += len(frame)
-        joined = b"".join(datagram)
-        for target in targets:
-            transport.sendto(joined, target)
+        joined = b"".join(frames)
+        for datagram in (joined,) if len(joined) <= MAX_DATAGRAM_BYTES else _datagrams_of(frames):
+            for target in targets:
+                transport.sendto(datagram, target)
         self.counters.messages_sent += len(frames)
         if self._on_frame is not None:
             for frame in frames:

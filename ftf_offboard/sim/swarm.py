@@ -43,7 +43,7 @@ from ftf_offboard.sim.personality import (
 )
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
-from ftf_offboard.sim.vehicle import COMPONENT_ID, UNSIGNED_ALLOWED_IDS, Link, Vehicle
+from ftf_offboard.sim.vehicle import COMPONENT_ID, UNSIGNED_ALLOWED_IDS, Link, Vehicle, send_fleet_due
 
 MAX_SYSTEM_ID = 254
 MAX_VEHICLES = 4000
@@ -405,9 +405,7 @@ class Swarm:
         return self._snapshot_cache[1]
 
     def _send_telemetry(self) -> None:
-        now_us = self.clock.now_us
-        for vehicle in self.vehicles:
-            vehicle.send_due(now_us)
+        send_fleet_due(self.vehicles, self.clock.now_us, self._snapshot)
 
     def _next_due_us(self) -> int:
         dues = [d for d in (v.next_due_us() for v in self.vehicles) if d is not None]

@@ -97,53 +97,90 @@ class FleetSnapshot:
         self._target_kind = np.array(target_kind)
 
     @cached_property
+    def position_ned_array(self) -> np.ndarray:
+        """``(n, 3)`` local NED positions, m (the vectorized packers read the arrays)."""
+        return enu_to_ned(self._positions_enu - self._origins_enu)
+
+    @cached_property
     def position_ned(self) -> list[list[float]]:
-        return enu_to_ned(self._positions_enu - self._origins_enu).tolist()
+        return self.position_ned_array.tolist()
+
+    @cached_property
+    def velocity_ned_array(self) -> np.ndarray:
+        return enu_to_ned(self._velocities_enu)
 
     @cached_property
     def velocity_ned(self) -> list[list[float]]:
-        return enu_to_ned(self._velocities_enu).tolist()
+        return self.velocity_ned_array.tolist()
 
     @cached_property
-    def _euler_ned(self) -> np.ndarray:
+    def euler_ned_array(self) -> np.ndarray:
         return euler_enu_to_ned(self._euler_enu)
 
     @cached_property
     def euler_ned(self) -> list[list[float]]:
-        return self._euler_ned.tolist()
+        return self.euler_ned_array.tolist()
+
+    @cached_property
+    def rates_frd_array(self) -> np.ndarray:
+        return flu_to_frd(self._rates_flu)
 
     @cached_property
     def rates_frd(self) -> list[list[float]]:
-        return flu_to_frd(self._rates_flu).tolist()
+        return self.rates_frd_array.tolist()
+
+    @cached_property
+    def quaternion_array(self) -> np.ndarray:
+        return attitude_quaternion_ned(self._euler_enu)
 
     @cached_property
     def quaternion(self) -> list[list[float]]:
-        return attitude_quaternion_ned(self._euler_enu).tolist()
+        return self.quaternion_array.tolist()
 
     @cached_property
     def _geodetic(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return geodetic_from_enu(self._positions_enu, self._home)
 
     @cached_property
+    def lat_e7_array(self) -> np.ndarray:
+        return np.nan_to_num(np.round(self._geodetic[0] * 1e7)).astype(np.int64)
+
+    @cached_property
     def lat_e7(self) -> list[int]:
-        return np.nan_to_num(np.round(self._geodetic[0] * 1e7)).astype(np.int64).tolist()
+        return self.lat_e7_array.tolist()
+
+    @cached_property
+    def lon_e7_array(self) -> np.ndarray:
+        return np.nan_to_num(np.round(self._geodetic[1] * 1e7)).astype(np.int64)
 
     @cached_property
     def lon_e7(self) -> list[int]:
-        return np.nan_to_num(np.round(self._geodetic[1] * 1e7)).astype(np.int64).tolist()
+        return self.lon_e7_array.tolist()
+
+    @cached_property
+    def alt_m_array(self) -> np.ndarray:
+        return self._geodetic[2]
 
     @cached_property
     def alt_m(self) -> list[float]:
-        return self._geodetic[2].tolist()
+        return self.alt_m_array.tolist()
+
+    @cached_property
+    def relative_alt_m_array(self) -> np.ndarray:
+        return self._positions_enu[:, 2] - self._origins_enu[:, 2]
 
     @cached_property
     def relative_alt_m(self) -> list[float]:
-        return (self._positions_enu[:, 2] - self._origins_enu[:, 2]).tolist()
+        return self.relative_alt_m_array.tolist()
+
+    @cached_property
+    def heading_cdeg_array(self) -> np.ndarray:
+        heading_deg = np.mod(np.degrees(self.euler_ned_array[:, 2]), 360.0)
+        return np.nan_to_num(np.round(heading_deg * 100.0)).astype(np.int64) % 36000
 
     @cached_property
     def heading_cdeg(self) -> list[int]:
-        heading_deg = np.mod(np.degrees(self._euler_ned[:, 2]), 360.0)
-        return (np.nan_to_num(np.round(heading_deg * 100.0)).astype(np.int64) % 36000).tolist()
+        return self.heading_cdeg_array.tolist()
 
     @cached_property
     def target_quaternion(self) -> list[list[float]]:
@@ -211,6 +248,12 @@ def _wire_int(value: float, bounds: tuple[int, int]) -> int:
     if not math.isfinite(value):
         return 0 if math.isnan(value) else (bounds[1] if value > 0 else bounds[0])
     return min(max(round(value), bounds[0]), bounds[1])
+
+
+def wire_int_array(values: np.ndarray, bounds: tuple[int, int]) -> np.ndarray:
+    """:func:`_wire_int` of every element (``round`` is half-to-even in both)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isnan(values), 0, np.clip(np.round(values), bounds[0], bounds[1])).astype(np.int64)
 
 
 def heartbeat(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:

@@ -17,7 +17,7 @@ off, and only in a signed message.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -42,7 +42,7 @@ from ftf_offboard.sim.navigator import OffboardSetpoint
 from ftf_offboard.sim.personality import AUTOPILOT_ARDUPILOT
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import BUILDERS, FleetSnapshot
-from ftf_offboard.sim.wire import telemetry_frames
+from ftf_offboard.sim.wire import fleet_telemetry_frames, telemetry_frames
 
 COMPONENT_ID = 1
 """The autopilot's component id (MAV_COMP_ID_AUTOPILOT1)."""
@@ -99,6 +99,14 @@ class Link:
     schedule: StreamSchedule
     pack_datagrams: bool = False
     """Send a batch of due telemetry as one datagram (several frames), as PX4 does."""
+
+    def send(self, frames: Sequence[bytes]) -> None:
+        """Send a batch of packed frames: one datagram with ``pack_datagrams``, else one each."""
+        if self.pack_datagrams:
+            self.endpoint.send_frames(frames)
+        else:
+            for frame in frames:
+                self.endpoint.send_frame(frame)
 
 
 def _finite_int(value: float) -> int | None:
@@ -166,17 +174,20 @@ class Vehicle:
 
     def send_due(self, now_us: int) -> None:
         """Send the STATUSTEXT lines queued and every periodic message due by ``now_us``."""
+        for link, due in self.pop_due(now_us):
+            link.send(telemetry_frames(self, self._snapshot(), due, link.endpoint))
+
+    def pop_due(self, now_us: int) -> list[tuple[Link, list[int]]]:
+        """Send the STATUSTEXT lines queued; the links with periodic messages due by ``now_us``,
+        each with those messages (ids, in sending order), which the caller must send."""
         if self.commander.messages:
             self._flush_statustext()
+        batches = []
         for link in self.links:
             due = link.schedule.pop_due(now_us)
             if due:
-                frames = telemetry_frames(self, self._snapshot(), due, link.endpoint)
-                if link.pack_datagrams:
-                    link.endpoint.send_frames(frames)
-                else:
-                    for frame in frames:
-                        link.endpoint.send_frame(frame)
+                batches.append((link, due))
+        return batches
 
     def _flush_statustext(self) -> None:
         lines, self.commander.messages = self.commander.messages, []
@@ -505,3 +516,23 @@ _HANDLERS: dict[int, _Handler] = {
     mavlink.MAVLINK_MSG_ID_SETUP_SIGNING: _Handler(Vehicle._setup_signing),
 }
 """Messages the vehicle acts on; everything else is counted as not handled."""
+
+
+def send_fleet_due(vehicles: Sequence[Vehicle], now_us: int, snapshot: Callable[[], FleetSnapshot]) -> None:
+    """:meth:`Vehicle.send_due` for every vehicle, the links that share the same due messages
+    packed together (:func:`~ftf_offboard.sim.wire.fleet_telemetry_frames`); signed links are
+    packed one by one. Each link's frames, their order and their sequence numbers are those of
+    sending vehicle by vehicle."""
+    groups: dict[tuple[int, ...], tuple[list[Vehicle], list[Link]]] = {}
+    for vehicle in vehicles:
+        for link, due in vehicle.pop_due(now_us):
+            if link.endpoint.signing:
+                link.send(telemetry_frames(vehicle, snapshot(), due, link.endpoint))
+                continue
+            members, links = groups.setdefault(tuple(due), ([], []))
+            members.append(vehicle)
+            links.append(link)
+    for due, (members, links) in groups.items():
+        frames = fleet_telemetry_frames(members, [link.endpoint for link in links], snapshot(), due)
+        for j, link in enumerate(links):
+            link.send([column[j] for column in frames])

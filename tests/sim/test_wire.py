@@ -21,7 +21,7 @@ from ftf_offboard.sim.clock import SimClock
 from ftf_offboard.sim.fleet import Fleet
 from ftf_offboard.sim.telemetry import BUILDERS, capture_snapshot
 from ftf_offboard.sim.vehicle import Vehicle
-from ftf_offboard.sim.wire import WIRE_BUILDERS
+from ftf_offboard.sim.wire import BATCH_BUILDERS, WIRE_BUILDERS, fleet_telemetry_frames, telemetry_frames
 
 
 def _snapshot(rng: np.random.Generator, n: int, odd: bool) -> Any:
@@ -52,6 +52,41 @@ def test_fast_frames_are_pymavlinks_frames(odd: bool) -> None:
                 expected = bytes(message.pack(mavlink.MAVLink(None, srcSystem=vehicle.system_id, srcComponent=1)
                                               if sequence == 0 else _codec_at(vehicle.system_id, sequence)))
                 assert packer.pack(values(vehicle, snap), sequence, vehicle.system_id, 1) == expected
+
+
+@pytest.mark.parametrize("odd", [False, True], ids=["finite", "nan-and-inf"])
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_a_fleets_frames_packed_together_are_each_links_frames(odd: bool) -> None:
+    rng = np.random.default_rng(11)
+    n = 6
+    fleet = Fleet(np.zeros((n, 3)), list(range(1, n + 1)), {}, SimClock(1000, 1.0))
+    wall_clock = {mavlink.MAVLINK_MSG_ID_SYSTEM_TIME}  # reads the wall clock: differs call to call
+    due = [mavlink.MAVLINK_MSG_ID_HEARTBEAT, *BATCH_BUILDERS,
+           *sorted(set(BUILDERS) - set(BATCH_BUILDERS) - wall_clock)]
+    assert set(BATCH_BUILDERS) == set(WIRE_BUILDERS)
+
+    def endpoints(first_sequences: list[int]) -> list[MavlinkEndpoint]:
+        links = []
+        for vehicle, sequence in enumerate(first_sequences):
+            endpoint = MavlinkEndpoint(source_system=vehicle + 1, source_component=1, on_message=lambda m, a: None)
+            endpoint.codec.seq = sequence
+            links.append(endpoint)
+        return links
+
+    async def run() -> None:
+        for _trial in range(5):
+            snap = _snapshot(rng, n, odd)
+            vehicles = [Vehicle(i, fleet, PX4_SITL_HOME, lambda snap=snap: snap, lambda _: None) for i in range(n)]
+            order = rng.permutation(n)
+            members = [vehicles[i] for i in order[:4]]
+            first = rng.integers(0, 256, 4).tolist()
+            together, alone = endpoints(first), endpoints(first)
+            frames = fleet_telemetry_frames(members, together, snap, due)
+            for j, (vehicle, endpoint) in enumerate(zip(members, alone)):
+                assert [column[j] for column in frames] == telemetry_frames(vehicle, snap, due, endpoint)
+            assert [e.codec.seq for e in together] == [e.codec.seq for e in alone] == [(s + len(due)) % 256 for s in first]
+
+    asyncio.run(run())
 
 
 def _codec_at(system_id: int, sequence: int) -> Any:
