@@ -252,8 +252,8 @@ def _wire_int(value: float, bounds: tuple[int, int]) -> int:
 
 def wire_int_array(values: np.ndarray, bounds: tuple[int, int]) -> np.ndarray:
     """:func:`_wire_int` of every element (``round`` is half-to-even in both)."""
-    with np.errstate(invalid="ignore"):
-        return np.where(np.isnan(values), 0, np.clip(np.round(values), bounds[0], bounds[1])).astype(np.int64)
+    clipped = np.clip(np.round(values), bounds[0], bounds[1])
+    return np.where(np.isnan(clipped), 0.0, clipped).astype(np.int64)
 
 
 def heartbeat(vehicle: TelemetrySource, snap: FleetSnapshot) -> Any:

@@ -42,7 +42,7 @@ from ftf_offboard.sim.navigator import OffboardSetpoint
 from ftf_offboard.sim.personality import AUTOPILOT_ARDUPILOT
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import BUILDERS, FleetSnapshot
-from ftf_offboard.sim.wire import fleet_telemetry_frames, telemetry_frames
+from ftf_offboard.sim.wire import FLEET_PACKING_MIN_LINKS, fleet_telemetry_frames, telemetry_frames
 
 COMPONENT_ID = 1
 """The autopilot's component id (MAV_COMP_ID_AUTOPILOT1)."""
@@ -520,9 +520,14 @@ _HANDLERS: dict[int, _Handler] = {
 
 def send_fleet_due(vehicles: Sequence[Vehicle], now_us: int, snapshot: Callable[[], FleetSnapshot]) -> None:
     """:meth:`Vehicle.send_due` for every vehicle, the links that share the same due messages
-    packed together (:func:`~ftf_offboard.sim.wire.fleet_telemetry_frames`); signed links are
-    packed one by one. Each link's frames, their order and their sequence numbers are those of
+    packed together (:func:`~ftf_offboard.sim.wire.fleet_telemetry_frames`) when there are at
+    least :data:`~ftf_offboard.sim.wire.FLEET_PACKING_MIN_LINKS` of them; signed links, and
+    smaller groups, are packed one by one. Each link's frames, their order and their sequence numbers are those of
     sending vehicle by vehicle."""
+    if len(vehicles) < FLEET_PACKING_MIN_LINKS:
+        for vehicle in vehicles:
+            vehicle.send_due(now_us)
+        return
     groups: dict[tuple[int, ...], tuple[list[Vehicle], list[Link]]] = {}
     for vehicle in vehicles:
         for link, due in vehicle.pop_due(now_us):
@@ -533,6 +538,10 @@ def send_fleet_due(vehicles: Sequence[Vehicle], now_us: int, snapshot: Callable[
             members.append(vehicle)
             links.append(link)
     for due, (members, links) in groups.items():
+        if len(links) < FLEET_PACKING_MIN_LINKS:
+            for vehicle, link in zip(members, links):
+                link.send(telemetry_frames(vehicle, snapshot(), due, link.endpoint))
+            continue
         frames = fleet_telemetry_frames(members, [link.endpoint for link in links], snapshot(), due)
         for j, link in enumerate(links):
             link.send([column[j] for column in frames])

@@ -134,6 +134,13 @@ BATCH_BUILDERS: dict[int, tuple[BatchFramePacker, WireColumns]] = {
 """The streams packed for many vehicles at once, by id (the same as :data:`WIRE_BUILDERS`)."""
 
 
+FLEET_PACKING_MIN_LINKS = 16
+"""Fewer links than this that share their due messages are packed link by link: packing one
+message for a group costs ≈ 10–15 µs however small the group, against ≈ 1.2–1.5 µs a frame
+link by link and ≈ 0.3–0.5 µs a frame for a large group (measured here, 2026-12-24: the two
+break even near 16 links)."""
+
+
 def fleet_telemetry_frames(vehicles: Sequence[TelemetrySource], endpoints: Sequence[MavlinkEndpoint],
                            snap: FleetSnapshot, due: Sequence[int]) -> list[list[bytes]]:
     """``frames[k][j]``: message ``due[k]`` of ``vehicles[j]``, packed for ``endpoints[j]`` (its

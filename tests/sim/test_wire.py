@@ -188,3 +188,60 @@ def test_swarm_packs_a_periods_telemetry_into_one_datagram_only_when_asked(pack:
     codec = new_codec(245, 190)
     kinds = {codec.parse_buffer(frame)[0].get_type() for frames in datagrams for frame in frames}
     assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"} <= kinds
+
+
+def _swarm_telemetry(count: int, seconds: float) -> list[bytes]:
+    """Every datagram ``count`` vehicles sharing one target port send in ``seconds`` of lockstep
+    time, stepped without a client."""
+    import socket
+
+    from ftf_offboard.ports import free_udp_port_block
+    from ftf_offboard.sim import Swarm, SwarmOptions
+
+    async def run() -> list[bytes]:
+        base = free_udp_port_block(count + 1)
+        listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        listener.bind(("127.0.0.1", base))
+        listener.setblocking(False)
+        swarm = Swarm(SwarmOptions(count=count, target_base_port=base, single_target_port=True,
+                                   bind_base_port=base + 1, pack_datagrams=True))
+        await swarm.start(run_clock=False)
+        datagrams = []
+        for _ in range(round(seconds / 0.02)):
+            swarm.advance(0.02)
+            while True:
+                try:
+                    datagrams.append(listener.recv(65536))
+                except BlockingIOError:
+                    break
+        await swarm.stop()
+        listener.close()
+        return datagrams
+
+    return asyncio.run(run())
+
+
+def test_a_large_fleet_packed_together_sends_what_a_small_one_sends_link_by_link() -> None:
+    from ftf_offboard.sim.wire import FLEET_PACKING_MIN_LINKS
+
+    seconds = 0.5
+    per_vehicle: dict[int, dict[tuple[int, int], list[Any]]] = {}
+    for count in (FLEET_PACKING_MIN_LINKS - 1, FLEET_PACKING_MIN_LINKS + 4):
+        parser = new_codec(245, 190)
+        received: dict[tuple[int, int], list[Any]] = {}
+        sequences: dict[int, list[int]] = {}
+        for datagram in _swarm_telemetry(count, seconds):
+            for message in parser.parse_buffer(datagram) or []:
+                received.setdefault((message.get_srcSystem(), message.get_msgId()), []).append(message)
+                sequences.setdefault(message.get_srcSystem(), []).append(message.get_seq())
+        assert parser.total_receive_errors == 0
+        assert set(sequences) == set(range(1, count + 1))
+        for system, seqs in sequences.items():
+            assert len(seqs) > 100 and seqs == [k % 256 for k in range(len(seqs))], f"system {system}"
+        per_vehicle[count] = received
+    small, large = per_vehicle.values()
+    for (system, message_id), messages in small.items():
+        assert len(large[(system, message_id)]) == len(messages), (system, message_id)
+        if message_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+            assert [m.time_boot_ms for m in large[(system, message_id)]] == [m.time_boot_ms for m in messages]
