@@ -20,6 +20,7 @@ All functions take arrays of any leading shape: ``(..., 3)`` vectors and Euler t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,6 +146,20 @@ def attitude_quaternion_ned(euler_enu: ArrayLike) -> np.ndarray:
 def euler_enu_from_quaternion_ned(quaternion_ned: ArrayLike) -> np.ndarray:
     """ENU/FLU Euler angles (roll, pitch, yaw) of a MAVLink FRD → NED quaternion (w, x, y, z)."""
     return euler_ned_to_enu(euler_from_quaternion(quaternion_ned))
+
+
+def euler_enu_from_unit_quaternion_ned(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """:func:`euler_enu_from_quaternion_ned` of one quaternion of norm > 0, in plain floats: the
+    receive path of one setpoint (≈ 1 µs against ≈ 16 µs for a one-row array). The same formulas;
+    equal to the array version to rounding."""
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
+    yaw_ned = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    yaw = 0.5 * math.pi - yaw_ned
+    yaw -= _TWO_PI * round(yaw * (1.0 / _TWO_PI))
+    return roll, -pitch, yaw + _TWO_PI if yaw <= -math.pi else yaw
 
 
 @dataclass(frozen=True)

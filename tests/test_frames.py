@@ -108,3 +108,20 @@ def test_geodetic_north_is_latitude() -> None:
     origin = frames.GeodeticOrigin(0.0, 0.0, 0.0)
     lat, lon, alt = frames.geodetic_from_enu([0.0, frames.EARTH_RADIUS_M * np.radians(1e-3), 5.0], origin)
     np.testing.assert_allclose([lat, lon, alt], [1e-3, 0.0, 5.0], atol=1e-12)
+
+
+quaternion_components = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@given(st.tuples(quaternion_components, quaternion_components, quaternion_components, quaternion_components)
+       .filter(lambda q: sum(c * c for c in q) > 1e-6), st.floats(1e-3, 1e3))
+def test_the_one_quaternion_conversion_is_the_array_one(q: tuple[float, float, float, float], scale: float) -> None:
+    scaled = tuple(scale * c for c in q)
+    one = frames.euler_enu_from_unit_quaternion_ned(*scaled)
+    array = frames.euler_enu_from_quaternion_ned(np.array(scaled))
+    assert -np.pi < one[2] <= np.pi and -np.pi / 2 <= one[1] <= np.pi / 2
+    # Compared as rotations: near ±90° pitch the angles themselves are ill-conditioned.
+    np.testing.assert_allclose(frames.rotation_matrix_from_euler(np.array(one)),
+                               frames.rotation_matrix_from_euler(array), atol=1e-9)
+    if abs(array[1]) < 1.5:
+        np.testing.assert_allclose(np.cos(np.array(one) - array), 1.0, atol=1e-12)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ftf_offboard.frames import GeodeticOrigin, euler_enu_from_quaternion_ned, frd_to_flu, geodetic_from_enu, ned_to_enu, wrap_angle
+from ftf_offboard.frames import GeodeticOrigin, euler_enu_from_unit_quaternion_ned, frd_to_flu, geodetic_from_enu, ned_to_enu, wrap_angle
 from ftf_offboard.mavlink.px4 import Px4Mode
 from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
 from ftf_offboard.sim.commander import (
@@ -322,20 +322,21 @@ class Vehicle:
             thrust = 0.0
         else:
             thrust = float(message.thrust)
-        q = np.asarray(message.q, dtype=float)
-        rates = np.array([message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate], dtype=float)
-        norm = float(np.linalg.norm(q))
+        w, x, y, z = (float(value) for value in message.q)
+        rates = (float(message.body_roll_rate), float(message.body_pitch_rate), float(message.body_yaw_rate))
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
         valid = (
             (use_attitude or use_rates)
             and math.isfinite(thrust)
             and (not use_attitude or (math.isfinite(norm) and norm > 1e-3))
-            and (use_attitude or bool(np.isfinite(rates).all()))
+            and (use_attitude or all(math.isfinite(rate) for rate in rates))
         )
         if not valid:
             self.counters.invalid += 1
             return
         if use_attitude:
-            setpoint = OffboardSetpoint(KIND_ATTITUDE, euler_enu_from_quaternion_ned(q / norm), np.zeros(3), thrust)
+            euler = np.array(euler_enu_from_unit_quaternion_ned(w, x, y, z))
+            setpoint = OffboardSetpoint(KIND_ATTITUDE, euler, np.zeros(3), thrust)
         else:
             setpoint = OffboardSetpoint(KIND_RATES, np.zeros(3), frd_to_flu(rates), thrust)
         self._rates_only = not use_attitude
