@@ -190,7 +190,7 @@ def test_swarm_packs_a_periods_telemetry_into_one_datagram_only_when_asked(pack:
     assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"} <= kinds
 
 
-def _swarm_telemetry(count: int, seconds: float) -> list[bytes]:
+def _swarm_telemetry(count: int, seconds: float, signing_key: bytes | None = None) -> list[bytes]:
     """Every datagram ``count`` vehicles sharing one target port send in ``seconds`` of lockstep
     time, stepped without a client."""
     import socket
@@ -205,7 +205,7 @@ def _swarm_telemetry(count: int, seconds: float) -> list[bytes]:
         listener.bind(("127.0.0.1", base))
         listener.setblocking(False)
         swarm = Swarm(SwarmOptions(count=count, target_base_port=base, single_target_port=True,
-                                   bind_base_port=base + 1, pack_datagrams=True))
+                                   bind_base_port=base + 1, pack_datagrams=True, signing_key=signing_key))
         await swarm.start(run_clock=False)
         datagrams = []
         for _ in range(round(seconds / 0.02)):
@@ -245,3 +245,20 @@ def test_a_large_fleet_packed_together_sends_what_a_small_one_sends_link_by_link
         assert len(large[(system, message_id)]) == len(messages), (system, message_id)
         if message_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             assert [m.time_boot_ms for m in large[(system, message_id)]] == [m.time_boot_ms for m in messages]
+
+
+def test_a_large_signed_fleet_signs_every_frame_link_by_link() -> None:
+    from ftf_offboard.mavlink.transport import configure_signing, signing_timestamp_now
+    from ftf_offboard.sim.wire import FLEET_PACKING_MIN_LINKS
+
+    key = bytes(range(32))
+    count = FLEET_PACKING_MIN_LINKS + 2
+    parser = new_codec(245, 190)
+    configure_signing(parser, key, signing_timestamp_now())
+    sequences: dict[int, list[int]] = {}
+    for datagram in _swarm_telemetry(count, 0.3, signing_key=key):
+        for message in parser.parse_buffer(datagram) or []:
+            assert message.get_signed(), message.get_type()
+            sequences.setdefault(message.get_srcSystem(), []).append(message.get_seq())
+    assert parser.total_receive_errors == 0 and set(sequences) == set(range(1, count + 1))
+    assert all(seqs == [k % 256 for k in range(len(seqs))] for seqs in sequences.values())
