@@ -43,7 +43,13 @@ from ftf_offboard.sim.personality import (
 )
 from ftf_offboard.sim.streams import StreamSchedule
 from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
-from ftf_offboard.sim.vehicle import COMPONENT_ID, UNSIGNED_ALLOWED_IDS, Link, Vehicle, send_fleet_due
+from ftf_offboard.sim.vehicle import (
+    COMPONENT_ID,
+    UNSIGNED_ALLOWED_IDS,
+    Link,
+    Vehicle,
+    send_fleet_due,
+)
 
 MAX_SYSTEM_ID = 254
 MAX_VEHICLES = 4000

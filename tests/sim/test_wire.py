@@ -21,7 +21,12 @@ from ftf_offboard.sim.clock import SimClock
 from ftf_offboard.sim.fleet import Fleet
 from ftf_offboard.sim.telemetry import BUILDERS, capture_snapshot
 from ftf_offboard.sim.vehicle import Vehicle
-from ftf_offboard.sim.wire import BATCH_BUILDERS, WIRE_BUILDERS, fleet_telemetry_frames, telemetry_frames
+from ftf_offboard.sim.wire import (
+    BATCH_BUILDERS,
+    WIRE_BUILDERS,
+    fleet_telemetry_frames,
+    telemetry_frames,
+)
 
 
 def _snapshot(rng: np.random.Generator, n: int, odd: bool) -> Any:
