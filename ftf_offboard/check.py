@@ -20,6 +20,8 @@ import numpy as np
 
 from ftf_offboard import aio
 from ftf_offboard.margins import (
+    HORIZONTAL_AXIS,
+    VERTICAL_AXIS,
     graph_eigenvalues,
     linearized_gains,
     loop_margins,
@@ -358,12 +360,17 @@ def _inner_loop_lines(config: FlightConfig) -> Iterator[str]:
     for label, predict in (("with prediction", True), ("without", False)):
         if label == "with prediction" and not inner.predict:
             continue
-        margins = loop_margins(float(eigenvalues[-1]), kp, kd, model, period, predict)
-        phase = "n/a" if margins.phase_margin_deg is None else f"{margins.phase_margin_deg:.0f}°"
-        gain = "∞" if margins.gain_margin is None else f"{margins.gain_margin:.2f}"
-        verdict = "" if margins.gain_margin is None or margins.gain_margin > 1.0 else \
-            " — UNSTABLE: expect a limit cycle at the tilt limit"
-        yield f"  fastest mode {label}: phase margin {phase}, gain margin {gain}{verdict}"
+        parts, unstable = [], []
+        for axis_label, axis in (("horizontal", HORIZONTAL_AXIS), ("vertical", VERTICAL_AXIS)):
+            margins = loop_margins(float(eigenvalues[-1]), kp, kd, model, period, predict, axis)
+            phase = "n/a" if margins.phase_margin_deg is None else f"{margins.phase_margin_deg:.0f}°"
+            gain = "∞" if margins.gain_margin is None else f"{margins.gain_margin:.2f}"
+            parts.append(f"{axis_label} phase margin {phase}, gain margin {gain}")
+            if margins.gain_margin is not None and margins.gain_margin <= 1.0:
+                unstable.append(axis_label)
+        verdict = "" if not unstable else \
+            f" — UNSTABLE ({' and '.join(unstable)}): expect a limit cycle at the tilt or thrust limit"
+        yield f"  fastest mode {label}: {'; '.join(parts)}{verdict}"
 
 
 def report_lines(config: FlightConfig, threshold_m: float = DEFAULT_THRESHOLD_M,

@@ -3,7 +3,7 @@
 Each mode of the follower graph, an eigenvalue λ of L + B, is a double integrator closed by
 (10) linearized at unit error (slopes kp(α1 + α1') and kd(α2 + α2') for the fixed-time scheme),
 through the inner loop G(s) = e^(−s(τ + P/2)) / (1 + sT) (dead time τ, the hold of the control
-period P, the horizontal lag T). With prediction over the horizon h = τ + T
+period P, the lag T: the tilt's on the horizontal axes, the thrust's on the vertical one). With prediction over the horizon h = τ + T
 (:mod:`ftf_offboard.laws.inner_loop`) the law acts on p + v h + a h²/2, v + a h, so the loop is
 
     L(s) = λ [k_p (1/s² + h/s + h²/2) + k_d (1/s + h)] G(s),
@@ -50,13 +50,20 @@ def linearized_gains(gains: ConsensusGains, scheme: str) -> tuple[float, float]:
     return 2.0 * kp, 2.0 * kd
 
 
+HORIZONTAL_AXIS = 0
+VERTICAL_AXIS = 2
+"""Axis indices of :attr:`InnerLoopModel.delays_s` (x and y share their tilt response; z is the thrust's)."""
+
+
 def loop_margins(eigenvalue: float, kp: float, kd: float, model: InnerLoopModel, period_s: float,
-                 predict: bool) -> LoopMargins:
-    """Phase and gain margins of one mode λ = ``eigenvalue`` (see the module docstring)."""
+                 predict: bool, axis: int = HORIZONTAL_AXIS) -> LoopMargins:
+    """Phase and gain margins of one mode λ = ``eigenvalue`` on one axis (see the module
+    docstring): the horizontal axes' dead time and tilt lag, or with ``axis`` =
+    :data:`VERTICAL_AXIS` the vertical one's (the thrust's dead time and lag)."""
     s = 1j * _FREQUENCIES_RAD_S
-    lag = model.tilt_time_constant_s
-    inner = np.exp(-s * (model.delay_s + 0.5 * period_s)) / (1.0 + s * lag)
-    h = model.delay_s + lag if predict else 0.0
+    delay, lag = float(model.delays_s[axis]), float(model.time_constants_s[axis])
+    inner = np.exp(-s * (delay + 0.5 * period_s)) / (1.0 + s * lag)
+    h = delay + lag if predict else 0.0
     law = kp * (1.0 / s ** 2 + h / s + h * h / 2.0) + kd * (1.0 / s + h)
     loop = eigenvalue * law * inner
     magnitude = np.abs(loop)
