@@ -34,9 +34,14 @@ from benchmarks.real_px4_formation import CONFIG, PX4_SIH, fly, fly_builtin, sta
 from ftf_offboard.run_metrics import formation_figures, formation_series
 from ftf_offboard.supervisor.autopilot import NEEDED_GLOBAL_POSITION_RATE_HZ
 
-STEADY_ERROR_BOUND_M = 0.2
+STEADY_ERROR_BOUND_M = 0.13
 """max‖e_i‖ over the last 10 s of the formation phase, judged from PX4's own telemetry, m
-(measured 0.11–0.16 m: EKF2's own wander at 1–8 s periods sets that floor, docs/inner-loop.md)."""
+(measured 0.084–0.093 m with the shipped graph, every vehicle pinned; issue 11 asks 0.10 m;
+EKF2's own wander at 1–8 s periods sets the floor, docs/inner-loop.md)."""
+PAPER_GRAPH = 'topology = "path"\npins = { px4_0 = 1.0 }'
+"""The paper's graph on the three vehicles: a path with only px4_0 pinned (the cut-off tests)."""
+PAPER_GRAPH_STEADY_ERROR_BOUND_M = 0.2
+"""max‖e_i‖ over the last 10 s with :data:`PAPER_GRAPH`, m (measured 0.11–0.17 m)."""
 PAIRWISE_BOUND_M = 0.15
 """How far every pairwise distance may be from the shape's over the last 10 s, m (measured
 0.07–0.11 m; issue 11 asks 0.10 m)."""
@@ -221,13 +226,22 @@ def test_a_mode_change_by_another_client_is_respected(px4_fleet: Path, tmp_path:
 AGENT_NAMES = ("px4_0", "px4_1", "px4_2")
 
 
+def _with_graph(text: str, graph: str) -> str:
+    """A sitl/px4_sitl_3.toml text with ``graph`` (the lines after ``[formation.graph]``) instead of its own."""
+    start = text.index("[formation.graph]")
+    end = text.index("\n\n", start)
+    return text[:start] + "[formation.graph]\n" + graph + text[end:]
+
+
 def _start_agents(broker: tuple[str, int], tmp_path: Path, duration_s: float, fleet: str,
-                  on_disconnect: str = "land") -> dict[str, subprocess.Popen[str]]:
+                  on_disconnect: str = "land", graph: str | None = None) -> dict[str, subprocess.Popen[str]]:
     """One ``ftf-offboard agent`` per real PX4 (sitl/px4_sitl_3.toml, ``duration_s`` of formation,
-    ``failsafe.on_disconnect``, an [mqtt] table for ``broker``); logs in tmp_path/NAME."""
+    ``failsafe.on_disconnect``, ``graph`` if given, an [mqtt] table for ``broker``); logs in tmp_path/NAME."""
     host, port = broker
     config = tmp_path / "agents.toml"
     text = CONFIG.read_text().replace("duration_s = 60.0", f"duration_s = {duration_s}")
+    if graph is not None:
+        text = _with_graph(text, graph)
     assert 'on_disconnect = "land"' in text
     config.write_text(text.replace('on_disconnect = "land"', f'on_disconnect = "{on_disconnect}"')
                       + f'\n[mqtt]\nbroker = "mqtt://{host}:{port}"\nfleet = "{fleet}"\n')
@@ -269,13 +283,15 @@ def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosqu
 @pytest.mark.parametrize("policy", ["land", "repin"])
 def test_agents_cut_off_from_the_leader_land_or_are_repinned_on_real_px4(
         px4_fleet: Path, mosquitto_broker: tuple[str, int], tmp_path: Path, policy: str) -> None:
-    """px4_0, the only pinned vehicle, lands (its agent SIGTERMed) 2 s into a 30 s formation:
+    """The paper's graph (a path, px4_0 the only pinned vehicle; the shipped config pins all
+    three): px4_0 lands (its agent SIGTERMed) 2 s into a 30 s formation:
     px4_1 and px4_2 reach the leader through nobody. Under the shipped config's
     ``on_disconnect = "land"`` both land (exit 1: a failsafe acted); under ``"repin"`` each agent
     pins its vehicle to the leader and both hold their slots as the intact formation does
     (before, they flew p̈_d with no position feedback), and px4_0 having voted ``out``, the two
     land together at rest at the end (exit 0)."""
-    agents = _start_agents(mosquitto_broker, tmp_path, 30.0, f"real-px4-agents-cut-off-{policy}", policy)
+    agents = _start_agents(mosquitto_broker, tmp_path, 30.0, f"real-px4-agents-cut-off-{policy}", policy,
+                           PAPER_GRAPH)
     _wait_for_formation(tmp_path / "px4_0", agents["px4_0"], 2.0)
     os.killpg(agents["px4_0"].pid, signal.SIGTERM)
     codes = {name: _finish(agent) for name, agent in agents.items()}
@@ -294,7 +310,7 @@ def test_agents_cut_off_from_the_leader_land_or_are_repinned_on_real_px4(
         assert summary["agent"]["end_votes"]["px4_0"] == "out", summary["agent"]
         held_s[name] = summary["settle"]["land_s"] - summary["settle"]["start_s"]
         error_m = _last_seconds_error_m(tmp_path / name, 10.0)
-        assert error_m < STEADY_ERROR_BOUND_M, (name, error_m)
+        assert error_m < PAPER_GRAPH_STEADY_ERROR_BOUND_M, (name, error_m)
     if held_s:
         assert max(held_s.values()) - min(held_s.values()) < 0.3, f"the agents landed at different times: {held_s}"
 
