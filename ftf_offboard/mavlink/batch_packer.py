@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ftf_offboard.mavlink.codec import payload_layout
+from ftf_offboard.mavlink.codec import field_formats, payload_layout
 
 HEADER_BYTES = 10
 """A MAVLink 2 header: magic, length, incompat and compat flags, sequence, system, component,
@@ -36,18 +36,13 @@ def _payload_fields(struct_format: str) -> list[tuple[str, str]]:
     """One numpy field per ``struct`` argument of a payload format: ``4f`` is four float fields,
     ``16s`` one 16-byte string field."""
     fields: list[tuple[str, str]] = []
-    count = ""
-    for char in struct_format.lstrip("<"):
-        if char.isdigit():
-            count += char
-            continue
-        repeat = int(count) if count else 1
-        count = ""
-        if char == "s":
+    for field_format in field_formats(struct_format):
+        kind, repeat = field_format[-1], int(field_format[:-1] or 1)
+        if kind == "s":
             fields.append((f"p{len(fields)}", f"S{repeat}"))
         else:
             first = len(fields)
-            fields.extend((f"p{first + k}", _NUMPY_TYPES[char]) for k in range(repeat))
+            fields.extend((f"p{first + k}", _NUMPY_TYPES[kind]) for k in range(repeat))
     return fields
 
 

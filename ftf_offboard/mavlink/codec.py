@@ -66,7 +66,7 @@ def _layout_of(message_class: Any) -> _Layout:
     lengths: list[int] = list(message_class.lengths)
     wire_names: list[str] = list(message_class.ordered_fieldnames)
     starts = [sum(lengths[:k]) for k in range(len(lengths))]
-    is_text = ["s" in fmt for fmt in _field_formats(message_class.unpacker.format)]
+    is_text = ["s" in fmt for fmt in field_formats(message_class.unpacker.format)]
     flat = all(length == 1 for length in lengths)
 
     if flat:
@@ -110,7 +110,7 @@ def _strip_text(arguments: list[Any], message_class: Any, text_names: tuple[str,
     return arguments
 
 
-def _field_formats(struct_format: str) -> list[str]:
+def field_formats(struct_format: str) -> list[str]:
     """Split a pymavlink payload format such as ``<Iff4f16s`` into one entry per field, where an
     array counts as one field (``4f``) and so does a string (``16s``)."""
     formats: list[str] = []

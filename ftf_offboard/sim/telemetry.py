@@ -69,7 +69,8 @@ _POSITION_TARGET_ALL_IGNORED = 0x0DFF
 
 
 class FleetSnapshot:
-    """The fleet at one simulated instant, in MAVLink's units and frames, as Python lists.
+    """The fleet at one simulated instant, in MAVLink's units and frames, as Python lists (and,
+    as ``*_array``, the same as ``(n, …)`` numpy arrays for the fleet packers of :mod:`~ftf_offboard.sim.wire`).
 
     Per vehicle: ``position_ned`` (local, m), ``velocity_ned`` (m/s), ``euler_ned`` (rad),
     ``rates_frd`` (rad/s), ``quaternion`` (w, x, y, z), ``lat_e7``/``lon_e7``, ``alt_m`` AMSL,
