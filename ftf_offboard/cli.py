@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 from collections.abc import Sequence
-
 from pathlib import Path
 
 from ftf_offboard.errors import UsageError
@@ -42,8 +42,45 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+NEGATIVE_VALUE = re.compile(r"-\.?\d")
+"""A token that starts like a negative number: after an option that takes a value, it is the value
+(``--home -33.86,151.21,10``), where argparse, seeing commas, would take it for an unknown option."""
+
+
+def attach_negative_values(arguments: list[str], parser: argparse.ArgumentParser) -> list[str]:
+    """``--option -5,2,0`` rewritten as ``--option=-5,2,0`` for every option of ``parser`` (not
+    its subcommands') that takes one value; every other token is left as it is."""
+    actions = parser._option_string_actions
+    out: list[str] = []
+    tokens = iter(arguments)
+    for token in tokens:
+        action = actions.get(token)
+        if token == "--":
+            out.append(token)
+            out.extend(tokens)
+            break
+        if action is not None and action.nargs is None and action.option_strings:
+            value = next(tokens, None)
+            if value is not None and NEGATIVE_VALUE.match(value):
+                out.append(f"{token}={value}")
+                continue
+            out.append(token)
+            if value is not None:
+                out.append(value)
+            continue
+        out.append(token)
+    return out
+
+
 class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line and exit code 2."""
+    """An argument parser whose errors are one line and exit code 2, and that reads a value
+    starting with a minus sign as the value of the option before it (:func:`attach_negative_values`)."""
+
+    def parse_known_args(self, args: Sequence[str] | None = None,  # type: ignore[override]
+                         namespace: argparse.Namespace | None = None) -> tuple[argparse.Namespace, list[str]]:
+        """Parse as argparse does, after :func:`attach_negative_values`."""
+        arguments = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(attach_negative_values(arguments, self), namespace)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         """Print ``message`` on one line and exit 2 (argparse's own convention)."""
