@@ -39,6 +39,16 @@ STARVED_PERIOD_S = 0.08
 """One SIGSTOP per this period, s: a starved process runs about half the time."""
 
 
+def what_it_said(child: subprocess.Popen[str], limit: int = 2000) -> str:
+    """The end of an exited child's stdout and stderr, for an assertion's message: ``fly``
+    reports its outcome and failure on stdout (``--quiet`` only drops the live display)."""
+    if child.poll() is None:
+        return "still running"
+    out = child.stdout.read() if child.stdout else ""
+    err = child.stderr.read() if child.stderr else ""
+    return f"exit {child.returncode}; stdout: {out[-limit:]!r}; stderr: {err[-limit:]!r}"
+
+
 def write_config(directory: Path, target_base_port: int, *, duration_s: float, leader_altitude_m: float = 5.0,
                  vehicle_ports: list[int] | None = None, mqtt: tuple[str, int, str] | None = None) -> Path:
     """The Section 4 config with vehicle i on udpin 127.0.0.1:(vehicle_ports[i] or base+i), and

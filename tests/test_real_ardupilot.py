@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from e2e_flights import what_it_said
 from pymavlink import mavutil
 
 from benchmarks.ardupilot_step_response import measure_builtin, measure_real
@@ -70,6 +71,10 @@ MIXED_ERROR_BOUND_M = 0.10
 GUIDED_NOGPS = 20
 LAND = 9
 LOITER = 5
+RTL = 6
+RETURN_ALTITUDE_CM = 500.0
+"""RTL_ALT while the killed supervisor's vehicles are brought back, cm (ArduCopter's default,
+15 m, costs a 30 s descent)."""
 
 pytestmark = [
     pytest.mark.real_ardupilot,
@@ -166,7 +171,7 @@ def _wait_for_formation(run_dir: Path, child: subprocess.Popen[str], seconds: fl
     """Wait until run.json shows the formation phase begun ``seconds`` ago (on the CSV's clock)."""
     deadline = time.monotonic() + 300.0
     while time.monotonic() < deadline:
-        assert child.poll() is None, child.stderr.read() if child.stderr else ""
+        assert child.poll() is None, what_it_said(child)
         try:
             series = formation_series(run_dir)
         except (OSError, ValueError, KeyError):
@@ -208,6 +213,15 @@ class _Observer:
                 return SPACING_M * k + message.y, message.x
         raise AssertionError(f"no LOCAL_POSITION_NED from vehicle {k} within {timeout_s:g} s")
 
+    def relative_altitude_m(self, timeout_s: float = 10.0) -> float:
+        """The vehicle's height above its home from GLOBAL_POSITION_INT, m."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            message = self.link.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=0.5)
+            if message is not None and message.get_srcSystem() == self.system_id:
+                return message.relative_alt / 1000.0
+        raise AssertionError(f"no GLOBAL_POSITION_INT from system {self.system_id} within {timeout_s:g} s")
+
     def close(self) -> None:
         self.link.close()
 
@@ -233,10 +247,22 @@ def _clear_start_enu(fleet: Fleet, flying: tuple[int, int], clearance_m: float =
     return float(x), float(y)
 
 
-def _land_and_wait_disarmed(fleet: Fleet, timeout_s: float = 90.0) -> None:
-    """Put every vehicle in LAND from a ground station and wait until each is disarmed."""
+def _return_and_wait_disarmed(fleet: Fleet, timeout_s: float = 150.0) -> None:
+    """Bring every armed vehicle back to where it armed with ArduPilot's RTL from a ground station
+    (one standing on the ground lands where it is) and wait until each is disarmed.
+    A vehicle the supervisor no longer commands (a killed supervisor's, a pilot's) drifts or holds
+    wherever the formation's transient left it, and the module's later flights take off where
+    the vehicles stand: left there, two could stand closer than ``safety.min_separation_m`` or
+    one outside the geofence, and those flights would end at takeoff."""
+    for k in range(COUNT):
+        _set_parameter(fleet, k, "RTL_ALT", RETURN_ALTITUDE_CM)
+        _set_parameter(fleet, k, "RTL_LOIT_TIME", 0.0)
     observers = [_Observer(fleet, k) for k in range(COUNT)]
     try:
+        for observer in observers:
+            heartbeat = observer.heartbeat()
+            if heartbeat is not None and heartbeat.base_mode & 0x80:
+                observer.set_mode(RTL if observer.relative_altitude_m() > 0.5 else LAND)
         deadline = time.monotonic() + timeout_s
         pending = set(range(COUNT))
         while pending and time.monotonic() < deadline:
@@ -244,9 +270,9 @@ def _land_and_wait_disarmed(fleet: Fleet, timeout_s: float = 90.0) -> None:
                 heartbeat = observers[k].heartbeat(2.0)
                 if heartbeat is not None and not heartbeat.base_mode & 0x80:
                     pending.discard(k)
-                elif heartbeat is not None and heartbeat.custom_mode != LAND:
+                elif heartbeat is not None and heartbeat.custom_mode not in (RTL, LAND):
                     observers[k].set_mode(LAND)
-        assert not pending, f"vehicles {sorted(pending)} still armed {timeout_s:g} s after LAND"
+        assert not pending, f"vehicles {sorted(pending)} still armed {timeout_s:g} s after RTL"
     finally:
         for observer in observers:
             observer.close()
@@ -258,7 +284,7 @@ def test_formation_on_real_ardupilot(fleet: Fleet, tmp_path: Path) -> None:
     10 s of the formation max‖e_i‖ and every pairwise distance's error within 0.10 m."""
     run_dir = tmp_path / "run"
     child = _fly(fleet, run_dir)
-    assert _finish(child) == 0, child.stderr.read() if child.stderr else ""
+    assert _finish(child) == 0, what_it_said(child)
     summary = json.loads((run_dir / "run.json").read_text())
     vehicles = summary["vehicles"]
     assert {v["role"] for v in vehicles.values()} == {"landed"}, vehicles
@@ -344,7 +370,7 @@ def test_a_mode_change_by_another_client_is_respected(fleet: Fleet, tmp_path: Pa
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGINT)
             _finish(child, 120.0)
-        _land_and_wait_disarmed(fleet)
+        _return_and_wait_disarmed(fleet)
 
 
 def test_a_killed_supervisor_leaves_the_vehicles_level_holding_altitude_and_armed(fleet: Fleet, tmp_path: Path) -> None:
@@ -352,7 +378,7 @@ def test_a_killed_supervisor_leaves_the_vehicles_level_holding_altitude_and_arme
     The supervisor killed mid-formation (SIGKILL: nothing can land them), each vehicle flies its
     last setpoint for GUID_TIMEOUT (3 s), open loop, then levels and holds whatever altitude that
     left it at, still armed in GUIDED_NOGPS, drifting horizontally with nothing holding it. The
-    test lands them itself."""
+    test brings them back with RTL."""
     run_dir = tmp_path / "killed"
     child = _fly(fleet, run_dir)
     observer = None
@@ -388,7 +414,7 @@ def test_a_killed_supervisor_leaves_the_vehicles_level_holding_altitude_and_arme
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGKILL)
             child.wait()
-        _land_and_wait_disarmed(fleet)
+        _return_and_wait_disarmed(fleet)
 
 
 def _set_parameter(fleet: Fleet, k: int, name: str, value: float) -> None:
@@ -442,7 +468,7 @@ def test_a_mixed_fleet_of_real_ardupilot_and_a_builtin_px4_vehicle(fleet: Fleet,
     start_x, start_y = _clear_start_enu(fleet, (0, 1))
     sim = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", "1", "--target-base-port",
                             str(vehicle_port), "--bind-base-port", str(bind_port), "--sysid-base", "200", "--gcs-port", "0",
-                            "--home", f"{lat:.9f},{lon:.9f},488", "--initial-positions", f"{start_x:.3f},{start_y:.3f},0"],
+                            "--home", f"{lat:.9f},{lon:.9f},488", f"--initial-positions={start_x:.3f},{start_y:.3f},0"],
                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         assert sim.stdout is not None and sim.stdout.readline().startswith("ready:"), sim.stderr.read() if sim.stderr else ""
@@ -450,7 +476,7 @@ def test_a_mixed_fleet_of_real_ardupilot_and_a_builtin_px4_vehicle(fleet: Fleet,
         child = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "fly", str(config), "--out", str(run_dir),
                                   "--quiet"], text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                  start_new_session=True)
-        assert _finish(child) == 0, child.stderr.read() if child.stderr else ""
+        assert _finish(child) == 0, what_it_said(child)
     finally:
         os.killpg(sim.pid, signal.SIGTERM)
         try:

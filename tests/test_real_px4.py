@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_flights import PX4_UNREAD_STREAMS, fly_starved, starved_flight_landed, stream_rates, tlog_messages
+from e2e_flights import (PX4_UNREAD_STREAMS, fly_starved, starved_flight_landed, stream_rates, tlog_messages,
+                         what_it_said)
 from pymavlink import mavutil
 
 from benchmarks.real_px4_formation import CONFIG, PX4_SIH, fly, fly_builtin, start_px4_fleet, stop_px4_fleet
@@ -85,7 +86,7 @@ def _wait_for_formation(run_dir: Path, child: subprocess.Popen[str], seconds: fl
     """Wait until the formation phase has lasted ``seconds`` (from the CSV)."""
     deadline = time.monotonic() + 200.0
     while time.monotonic() < deadline:
-        assert child.poll() is None, child.stderr.read() if child.stderr else ""
+        assert child.poll() is None, what_it_said(child)
         rows = [r for r in _rows(run_dir) if r["phase"] == "formation"] if (run_dir / "controller.csv").exists() else []
         if rows and float(rows[-1]["time_s"]) - float(rows[0]["time_s"]) >= seconds:
             return
@@ -110,7 +111,7 @@ def test_formation_on_real_px4(px4_fleet: Path, tmp_path: Path) -> None:
     the same outcome)."""
     run_dir = tmp_path / "run"
     child = _fly(run_dir)
-    assert _finish(child) == 0, child.stderr.read() if child.stderr else ""
+    assert _finish(child) == 0, what_it_said(child)
     summary = json.loads((run_dir / "run.json").read_text())
     assert {v["role"] for v in summary["vehicles"].values()} == {"landed"}, summary["vehicles"]
     assert all(v["armed"] is False for v in summary["vehicles"].values())
@@ -327,7 +328,7 @@ def test_needed_telemetry_streams_on_real_px4(px4_fleet: Path, tmp_path: Path) -
     config.write_text(text.replace("\n[control]\n", '\n[control]\ntelemetry_streams = "needed"\n', 1))
     run_dir = tmp_path / "run"
     child = fly(run_dir, config)
-    assert _finish(child) == 0, child.stderr.read() if child.stderr else ""
+    assert _finish(child) == 0, what_it_said(child)
     summary = json.loads((run_dir / "run.json").read_text())
     for system_id, (name, vehicle) in enumerate(summary["vehicles"].items(), start=1):
         assert (vehicle["role"], vehicle["armed"]) == ("landed", False), (name, vehicle)
