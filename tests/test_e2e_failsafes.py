@@ -144,7 +144,8 @@ def test_a_vehicle_whose_mode_another_client_changes_is_never_commanded_again(ch
                        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID
                        and m.custom_mode == hold.custom_mode and m.base_mode & 128)   # armed: not the boot mode
         ours_after = [m.get_type() for m in messages[changed:] if m.get_srcSystem() == SUPERVISOR_SYSTEM_ID]
-        assert ours_after == [], (name, ours_after[:5])
+        commands_after = [kind for kind in ours_after if kind != "HEARTBEAT"]   # our heartbeat goes on
+        assert commands_after == [], (name, commands_after[:5])
         assert any(m.get_srcSystem() == SUPERVISOR_SYSTEM_ID and m.get_type() == "SET_ATTITUDE_TARGET"
                    for m in messages[:changed])
 
@@ -166,7 +167,8 @@ def test_crossing_a_safety_limit_lands_the_formation(children, tmp_path: Path) -
 
 def test_a_stalled_loop_stops_streaming_so_the_vehicles_own_failsafe_acts(children, tmp_path: Path) -> None:
     """SIGSTOP the supervisor mid-flight: no setpoint is repeated, each vehicle's offboard-loss
-    failsafe takes it (PX4: POSCTL), and on resuming the supervisor commands none of them."""
+    failsafe takes it (PX4: POSCTL), and on resuming the supervisor commands none of them (it
+    still sends them its HEARTBEAT)."""
     base = free_udp_port_block(6)
     start_simulator(children, base, base + 3)
     run_dir = tmp_path / "run"
@@ -187,7 +189,8 @@ def test_a_stalled_loop_stops_streaming_so_the_vehicles_own_failsafe_acts(childr
         failsafe = next(k for k, m in enumerate(messages)
                         if m.get_type() == "HEARTBEAT" and m.get_srcSystem() != SUPERVISOR_SYSTEM_ID
                         and m.custom_mode == Px4Mode.POSCTL.custom_mode)
-        assert [m.get_type() for m in messages[failsafe:] if m.get_srcSystem() == SUPERVISOR_SYSTEM_ID] == []
+        ours_after = [m.get_type() for m in messages[failsafe:] if m.get_srcSystem() == SUPERVISOR_SYSTEM_ID]
+        assert [kind for kind in ours_after if kind != "HEARTBEAT"] == [], (name, ours_after[:5])
 
 
 def test_vehicles_sharing_one_connection_are_told_apart_by_system_id(children, tmp_path: Path) -> None:

@@ -22,6 +22,7 @@ flights); the bound is issue 7's 0.10 m for both.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -45,6 +46,7 @@ from benchmarks.ardupilot_step_response import measure_builtin, measure_real
 from benchmarks.step_response import StepFigures
 from ftf_offboard.ports import free_tcp_port, free_udp_port_block
 from ftf_offboard.run_metrics import formation_series
+from ftf_offboard.supervisor.links import SUPERVISOR_SYSTEM_ID
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 ARDUPILOT_SITL = REPO_ROOT.parent / "shared" / "ardupilot-sitl" / "ardupilot-sitl"
@@ -415,6 +417,79 @@ def test_a_killed_supervisor_leaves_the_vehicles_level_holding_altitude_and_arme
             os.killpg(child.pid, signal.SIGKILL)
             child.wait()
         _return_and_wait_disarmed(fleet)
+
+
+def test_with_the_gcs_failsafe_on_our_heartbeat_a_killed_supervisors_vehicles_return_and_land(
+        fleet: Fleet, tmp_path: Path) -> None:
+    """What docs/ardupilot.md advises for a supervisor that may die: ``MAV_GCS_SYSID`` = the
+    supervisor's system id and ``FS_GCS_ENABLE`` = 1 (RTL), set from a ground station. Killed
+    mid-formation (SIGKILL), the supervisor's HEARTBEAT stops, and FS_GCS_TIMEOUT (5 s) later every
+    vehicle switches itself to RTL, flies back to where it armed, lands and disarms."""
+    run_dir = tmp_path / "failsafe"
+    for k in range(COUNT):
+        _set_parameter(fleet, k, "RTL_ALT", RETURN_ALTITUDE_CM)
+        _set_parameter(fleet, k, "RTL_LOIT_TIME", 0.0)
+        _set_parameter(fleet, k, "MAV_GCS_SYSID", float(SUPERVISOR_SYSTEM_ID))
+        _set_parameter(fleet, k, "FS_GCS_ENABLE", 1.0)
+    child = _fly(fleet, run_dir)
+    observers: list[_Observer] = []
+    try:
+        _wait_for_formation(run_dir, child, 3.0)
+        os.killpg(child.pid, signal.SIGKILL)
+        child.wait()
+        killed_at = time.monotonic()
+        observers = [_Observer(fleet, k) for k in range(COUNT)]
+        returned_after_s: dict[int, float] = {}
+        disarmed: set[int] = set()
+        while len(disarmed) < COUNT and time.monotonic() < killed_at + 150.0:
+            for k, observer in enumerate(observers):
+                heartbeat = observer.heartbeat(1.0)
+                if heartbeat is None:
+                    continue
+                if heartbeat.custom_mode == RTL:
+                    returned_after_s.setdefault(k, time.monotonic() - killed_at)
+                if k in returned_after_s and not heartbeat.base_mode & 0x80:
+                    disarmed.add(k)
+        assert sorted(returned_after_s) == list(range(COUNT)), returned_after_s
+        assert all(4.0 <= s <= 12.0 for s in returned_after_s.values()), returned_after_s
+        assert disarmed == set(range(COUNT)), f"disarmed {sorted(disarmed)} within 150 s of the kill"
+        armed_at = {row["vehicle"]: (float(row["x_m"]), float(row["y_m"]))
+                    for row in reversed(list(csv.DictReader((run_dir / "controller.csv").open())))}
+        for k, observer in enumerate(observers):
+            x, y = observer.position_enu(k)
+            home_x, home_y = armed_at[f"ap_{k}"]
+            assert math.hypot(x - home_x, y - home_y) < 1.0, (k, (x, y), (home_x, home_y))
+    finally:
+        for observer in observers:
+            observer.close()
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+        _return_and_wait_disarmed(fleet)
+        for k in range(COUNT):
+            _clear_gcs_failsafe(fleet, k)
+            _set_parameter(fleet, k, "FS_GCS_ENABLE", 0.0)
+            _set_parameter(fleet, k, "MAV_GCS_SYSID", 255.0)
+
+
+def _clear_gcs_failsafe(fleet: Fleet, k: int, timeout_s: float = 15.0) -> None:
+    """Heartbeats as the supervisor's system from vehicle k's second port until ArduPilot says
+    "GCS Failsafe Cleared". What the next ``fly`` does by itself while MAV_GCS_SYSID names it:
+    a vehicle whose GCS failsafe fired refuses to arm ("Arm: GCS failsafe on") until it hears its
+    GCS again, and with FS_GCS_ENABLE set back to 0 first it would never check again."""
+    link = mavutil.mavlink_connection(f"tcp:127.0.0.1:{fleet.observer_port(k)}", source_system=SUPERVISOR_SYSTEM_ID,
+                                      source_component=191)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            link.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                                    0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
+            text = link.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+            if text is not None and text.get_srcSystem() == fleet.system_id(k) and "failsafe cleared" in text.text.lower():
+                return
+        pytest.fail(f"ap_{k}: no 'GCS Failsafe Cleared' within {timeout_s:g} s of our heartbeats")
+    finally:
+        link.close()
 
 
 def _set_parameter(fleet: Fleet, k: int, name: str, value: float) -> None:

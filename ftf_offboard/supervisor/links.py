@@ -51,7 +51,9 @@ _SECONDS_TO_MS = 1000.0
 _ATTITUDE_TARGET_PACKER = FramePacker(MSG_SET_ATTITUDE_TARGET)
 _MSG_HEARTBEAT = 0
 _MAV_TYPE_GCS = 6
+_MAV_TYPE_ONBOARD_CONTROLLER = 18
 _MAV_AUTOPILOT_INVALID = 8
+_MAV_STATE_ACTIVE = 4
 _HEARTBEAT_TYPE_OFFSET = 4
 """HEARTBEAT's payload: custom_mode (uint32), then type and autopilot (uint8 each)."""
 
@@ -289,6 +291,16 @@ class Links:
             endpoint.send_frame(frame, address)
             if route.tlog is not None:
                 route.tlog.write(frame, stamp)
+
+    def send_heartbeat(self, vehicle: int) -> None:
+        """HEARTBEAT to the vehicle as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER,
+        MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE), which every MAVLink component sends once a second.
+        ArduPilot's GCS failsafe (``FS_GCS_ENABLE``) watches the heartbeats of system
+        ``MAV_GCS_SYSID``; PX4 counts an onboard controller as no ground station, so its data-link
+        loss action stays what it was."""
+        codec = self._routes[vehicle].endpoint.codec
+        self._send(vehicle, codec.heartbeat_encode(_MAV_TYPE_ONBOARD_CONTROLLER, _MAV_AUTOPILOT_INVALID, 0, 0,
+                                                   _MAV_STATE_ACTIVE))
 
     def send_command(self, vehicle: int, command: CommandLong, confirmation: int = 0) -> None:
         """COMMAND_LONG to the vehicle's autopilot component."""

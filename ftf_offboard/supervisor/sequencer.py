@@ -58,6 +58,8 @@ DATA_STREAM_FALLBACK_REQUESTS = 2
 """SET_MESSAGE_INTERVAL rounds without any ATTITUDE after which REQUEST_DATA_STREAM is also sent."""
 INTERVAL_REQUEST_PERIOD_S = 2.0
 """While connecting, SET_MESSAGE_INTERVAL is repeated this often, seconds."""
+HEARTBEAT_PERIOD_S = 1.0
+"""The supervisor's own HEARTBEAT to every vehicle it can reach, this often, seconds (MAVLink's 1 Hz)."""
 CLOCK_LAG_TOLERANCE_S = 1e-3
 """A vehicle behind the newest sample by no more than this on the clock is in step (telemetry
 times are whole milliseconds), s."""
@@ -223,6 +225,7 @@ class Sequencer:
         self.record = FlightRecord()
         self.stop_reason = ""
         self._last_interval_request_s = [-math.inf] * n
+        self._last_heartbeat_s = -math.inf
         self._interval_requests = [0] * n
         self.parameters = ParameterSetup(state.autopilots, [v.hover_thrust for v in config.vehicles],
                                          [v.name for v in config.vehicles])
@@ -339,6 +342,7 @@ class Sequencer:
         """Advance the sequence at ``now_s`` and return what this tick streams."""
         if not self.record.phases:
             self._enter(Phase.CONNECT, now_s)
+        self._send_heartbeats(now_s)
         self._relay_status_texts(now_s)
         self._watch_health(now_s)
         self._watch_safety(now_s)
@@ -359,6 +363,17 @@ class Sequencer:
             Phase.DONE: self._done,
         }[self.phase]
         return handler(now_s)
+
+    def _send_heartbeats(self, now_s: float) -> None:
+        """Our HEARTBEAT to every reachable vehicle each :data:`HEARTBEAT_PERIOD_S`, whatever its
+        role: a vehicle a pilot took over keeps hearing us, so a GCS failsafe armed on our
+        heartbeat acts when the supervisor stops, not when it lets a vehicle go."""
+        if now_s - self._last_heartbeat_s < HEARTBEAT_PERIOD_S:
+            return
+        self._last_heartbeat_s = now_s
+        for i in range(self.state.count):
+            if self.links.is_reachable(i):
+                self.links.send_heartbeat(i)
 
     def _no_stream(self) -> TickPlan:
         return TickPlan(np.zeros(0, dtype=np.intp), None, None)

@@ -24,10 +24,11 @@ from ftf_offboard.ports import LOOPBACK, free_udp_port_block
 from ftf_offboard.supervisor.autopilot import Px4Autopilot
 from ftf_offboard.supervisor.clock import VehicleClock
 from ftf_offboard.supervisor.link_quality import LinkQualityMonitor, policy_of
-from ftf_offboard.supervisor.links import Links
+from ftf_offboard.supervisor.links import SUPERVISOR_SYSTEM_ID, Links
 from ftf_offboard.supervisor.sequencer import (
     EndGate,
     Phase,
+    Role,
     Sequencer,
     land_when_at_rest,
 )
@@ -696,3 +697,61 @@ def test_vehicles_late_on_every_pre_stream_tick_are_lined_up_before_offboard(tmp
         assert np.all(fleet.state.link_age_s(fleet.state.clock.now()) < 1e-9)
 
     _run(tmp_path, check)
+
+
+def test_the_supervisor_sends_its_own_heartbeat_once_a_second_to_every_vehicle_it_can_reach(tmp_path: Path) -> None:
+    """Over real UDP: the vehicle heard (uav2) gets our HEARTBEAT at 0, 1 and 2 s of the clock and
+    not in between, as an onboard controller (type 18, autopilot invalid, active) from the
+    supervisor's ids, and still after a pilot took it over; uav1 and uav3, never heard, get nothing."""
+    base = free_udp_port_block(3)
+    config = _config(tmp_path, base)
+
+    async def body(links: Links) -> None:
+        fleet = Fleet(config, links)
+        links._state = fleet.state
+        vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        vehicle.bind((LOOPBACK, 0))
+        vehicle.setblocking(False)
+        codec = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+        codec.robust_parsing = True
+
+        async def received() -> list[Any]:
+            for _ in range(30):
+                await asyncio.sleep(0.01)
+            heard = []
+            while True:
+                try:
+                    data = vehicle.recv(65536)
+                except BlockingIOError:
+                    return heard
+                heard.extend(m for m in (codec.parse_buffer(data) or []) if m.get_type() == "HEARTBEAT")
+
+        try:
+            offboard = px4_base_mode(Px4Mode.OFFBOARD, True)
+            vehicle.sendto(mavlink.MAVLink_heartbeat_message(2, 12, offboard, Px4Mode.OFFBOARD.custom_mode, 4, 3)
+                           .pack(codec), (LOOPBACK, base + 1))
+            for _ in range(50):
+                await asyncio.sleep(0.01)
+            sequencer = _flying(fleet, links)             # steps at 0 s
+            first = await received()
+            for at_s in (0.3, 0.6, 0.99):
+                fleet.all(at_s)
+                sequencer.step(at_s)
+            between = await received()
+            fleet.all(1.0)
+            sequencer.step(1.0)
+            second = await received()
+            sequencer.tracks[1].role = Role.PILOT
+            fleet.all(2.0)
+            sequencer.step(2.0)
+            third = await received()
+        finally:
+            vehicle.close()
+        assert (len(first), len(between), len(second), len(third)) == (1, 0, 1, 1)
+        for heartbeat in first + second + third:
+            assert (heartbeat.type, heartbeat.autopilot, heartbeat.system_status) == (
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, mavlink.MAV_STATE_ACTIVE)
+            assert (heartbeat.get_srcSystem(), heartbeat.get_srcComponent()) == (SUPERVISOR_SYSTEM_ID, 191)
+        assert links.counters()["addresses"]["uav1"] is None
+
+    _with_links(config, body)
