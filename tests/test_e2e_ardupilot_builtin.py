@@ -13,11 +13,13 @@ simulators with two clocks, runs in real time on the wall clock.
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
 
 import pytest
+from e2e_flights import tlog_messages
 from pymavlink import mavutil
 
 from ftf_offboard.ports import free_udp_port_block
@@ -176,3 +178,65 @@ def test_a_refused_arm_is_reported_per_vehicle_with_ardupilots_statustext(childr
     roles = {name: v["role"] for name, v in summary["vehicles"].items()}
     assert roles == {"ap_0": "landed", "ap_1": "landed", "ap_2": "idle"}, roles
     assert all(v["armed"] is False for v in summary["vehicles"].values())
+
+
+def test_a_killed_supervisors_builtin_ardupilot_vehicles_return_on_the_gcs_failsafe(children: Any, tmp_path: Path) -> None:
+    """The personality with MAV_GCS_SYSID 245 and FS_GCS_ENABLE 1, as docs/ardupilot.md advises:
+    ``fly`` SIGKILLed mid-formation, its HEARTBEAT stops, and each vehicle says "GCS Failsafe",
+    returns (RTL) to where it armed and disarms there by itself (tests/test_real_ardupilot.py
+    does the same on the real SITL)."""
+    tcp_base = _free_tcp_block(3)
+    sim = _start_ardupilot_sim(children, tcp_base, timing=(*LOCKSTEP, "--param", "FS_GCS_ENABLE=1", "--param",
+                                                           "MAV_GCS_SYSID=245", "--param", "RTL_ALT=300"))
+    run_dir = tmp_path / "run"
+    flight = children.ftf_offboard("fly", str(_config(tmp_path, tcp_base)), "--clock", "vehicle", "--out",
+                                   str(run_dir), "--quiet")
+    deadline = time.monotonic() + 200.0
+    while time.monotonic() < deadline:
+        assert flight.poll() is None, flight.stderr.read()
+        try:
+            series = formation_series(run_dir)
+        except (OSError, ValueError, KeyError):
+            series = None
+        if series is not None and series.tau_s[-1] >= 3.0:
+            break
+        time.sleep(0.2)
+    flight.kill()
+    flight.wait()
+    ground = [mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp_base + k}", source_system=250) for k in range(3)]
+    said: dict[int, list[str]] = {k: [] for k in range(3)}
+    modes: dict[int, set[int]] = {k: set() for k in range(3)}
+    disarmed: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120.0
+        while len(disarmed) < 3 and time.monotonic() < deadline:
+            for k, link in enumerate(ground):
+                message = link.recv_match(type=["HEARTBEAT", "STATUSTEXT"], blocking=True, timeout=0.1)
+                if message is None or message.get_srcSystem() != k + 1:
+                    continue
+                if message.get_type() == "STATUSTEXT":
+                    said[k].append(message.text)
+                else:
+                    modes[k].add(message.custom_mode)
+                    if 6 in modes[k] and not message.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                        disarmed.add(k)
+        assert disarmed == {0, 1, 2}, (modes, said)
+        assert all("GCS Failsafe" in said[k] for k in range(3)), said
+        for k, link in enumerate(ground):
+            before = next(m for m in tlog_messages(run_dir / f"ap_{k}.tlog") if m.get_type() == "LOCAL_POSITION_NED")
+            now = _local_position(link, k)
+            assert math.hypot(now.x - before.x, now.y - before.y) < 0.5, (k, (before.x, before.y), (now.x, now.y))
+    finally:
+        for link in ground:
+            link.close()
+    assert sim.poll() is None
+
+
+def _local_position(link: Any, k: int) -> Any:
+    """Vehicle k's LOCAL_POSITION_NED, asked for with SET_MESSAGE_INTERVAL (its own frame, as in
+    the flight's .tlog)."""
+    link.mav.command_long_send(k + 1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                               mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000, 0, 0, 0, 0, 0)
+    message = link.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=10.0)
+    assert message is not None, f"no LOCAL_POSITION_NED from vehicle {k}"
+    return message

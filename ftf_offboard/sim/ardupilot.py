@@ -17,8 +17,16 @@ docs/ardupilot.md, docs/sim.md).
   to WPNAV_SPEED_UP above, WPNAV_SPEED_DN below) unless GUID_OPTIONS bit 3 is set, then it is
   normalized thrust. Setpoints older than GUID_TIMEOUT: level (heading kept), hold altitude,
   still armed in GUIDED_NOGPS, nothing holding it horizontally; no failsafe.
+- GCS failsafe (FS_GCS_ENABLE ≠ 0), on the HEARTBEATs of system MAV_GCS_SYSID, as ArduCopter's
+  ``failsafe_gcs_check``: nothing until that system was heard once; FS_GCS_TIMEOUT without one
+  sets the failsafe ("GCS Failsafe"); armed in the air it switches to RTL (FS_GCS_ENABLE 1, 2,
+  3, 4, 6, 7: SmartRTL is not flown here) or LAND (5), unless it is landing with FS_OPTIONS bit 2
+  or in a pilot-controlled mode (STABILIZE, LOITER) with FS_OPTIONS bit 4; armed on the ground it
+  disarms ("GCS Failsafe - Disarming"). While it is set, arming is refused ("Arm: GCS failsafe
+  on"); the next heartbeat clears it ("GCS Failsafe Cleared").
 - LAND descends at WPNAV_SPEED_DN above LAND_ALT_LOW, LAND_SPEED below, and disarms 2.1 s after
-  touchdown ("Disarming motors"); the mode stays LAND. Armed on the ground in any other mode it
+  touchdown ("Disarming motors"); the mode stays LAND. RTL's landing disarms the same way
+  (measured: 2.0 s after "SIM Hit ground"). Armed on the ground in any other mode it
   disarms after DISARM_DELAY.
 - Nothing streams but HEARTBEAT until REQUEST_DATA_STREAM or SET_MESSAGE_INTERVAL asks.
 - Parameters have ArduPilot's names, types and units, sent as plain floats (ArduPilot does not
@@ -55,6 +63,7 @@ ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 FAILED = mavlink.MAV_RESULT_FAILED
 SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
 SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
+SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
 
 CLIMB_ACCEL_MPS2 = 1.0
 """How fast GUIDED_NOGPS's climb-rate demand may change (WPNAV_ACCEL_Z 100 cm/s²), m/s²."""
@@ -65,6 +74,12 @@ LAND_DISARM_AFTER_TOUCHDOWN_S = 2.1
 PREARM_BATTERY_TEXT = "Battery 1 below minimum arming voltage"
 FORCE_DISARM_MAGIC = 21196
 """COMPONENT_ARM_DISARM param2 that disarms even in the air."""
+FS_GCS_LAND = 5
+"""FS_GCS_ENABLE's "always LAND"; every other non-zero value returns (RTL) here."""
+FS_OPTION_CONTINUE_IF_LANDING = 4
+FS_OPTION_CONTINUE_IF_PILOT_CONTROL = 16
+PILOT_CONTROLLED_MODES = frozenset({CopterMode.STABILIZE, CopterMode.LOITER})
+"""The flown modes that are not ``is_autopilot()`` in ArduCopter (FS_OPTIONS bit 4 keeps them)."""
 
 FLOWN_MODES = frozenset({CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL,
                          CopterMode.LAND, CopterMode.BRAKE, CopterMode.GUIDED_NOGPS})
@@ -131,11 +146,15 @@ WIRE_PARAMS: tuple[WireParam, ...] = tuple(sorted((
     _p("ARMING_CHECK", _INT32, 1, 0, 0x7FFFFFFF, "pre-arm checks: 0 none, else the battery check (BATT_ARM_VOLT)"),
     _p("BATT_ARM_VOLT", _REAL, 0.0, 0.0, 100.0, "arming refused below this battery voltage, V (0: off)"),
     _p("DISARM_DELAY", _INT8, 10, 0, 127, "armed on the ground this long (s) outside LAND: disarm (0: off)"),
+    _p("FS_GCS_ENABLE", _INT8, 0, 0, 7, "GCS failsafe on MAV_GCS_SYSID's heartbeats: 0 off, 5 LAND, else RTL"),
+    _p("FS_GCS_TIMEOUT", _REAL, 5.0, 2.0, 120.0, "the GCS failsafe acts after this long without a heartbeat, s"),
+    _p("FS_OPTIONS", _INT32, 16, 0, 0xFFFF, "bit 2 (4): a landing goes on; bit 4 (16): pilot-controlled modes go on"),
     _p("GUID_OPTIONS", _INT32, 0, 0, 0xFFFF, "bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not a climb rate"),
     _p("GUID_TIMEOUT", _REAL, 3.0, 0.1, 5.0, "GUIDED_NOGPS: setpoints older than this (s) level the vehicle and hold altitude",
        "COM_OF_LOSS_T"),
     _p("LAND_ALT_LOW", _INT16, 1000, 100, 10000, "LAND descends at WPNAV_SPEED_DN above this height, cm"),
     _p("LAND_SPEED", _INT16, 50, 30, 200, "LAND's final descent speed, cm/s", "MPC_LAND_SPEED", 0.01),
+    _p("MAV_GCS_SYSID", _INT16, 255, 1, 255, "the ground station whose heartbeats the GCS failsafe watches"),
     _p("MAV_SYSID", _INT16, 1, 1, 255, "this vehicle's MAVLink system id (read-only here: set at start)"),
     _p("MOT_THST_HOVER", _REAL, 0.39, 0.2, 0.8, "hover thrust ArduPilot learned (reported as SITL reports it; "
        "the quad hovers at 0.369 with GUID_OPTIONS bit 3)"),
@@ -239,6 +258,7 @@ class ArduCopterCommander:
         copter_mode: the ArduCopter mode flown and reported.
         armed, mode_revision, messages: as :class:`~ftf_offboard.sim.commander.Commander`'s.
         guided_stale: no setpoint for GUID_TIMEOUT (GUIDED_NOGPS levels and holds altitude).
+        gcs_failsafe: the GCS failsafe is set (module docstring).
     """
 
     AUTOPILOT = MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -259,6 +279,8 @@ class ArduCopterCommander:
         self._landed = True
         self._landed_at_s = 0.0
         self._was_landed = True
+        self.gcs_failsafe = False
+        self._gcs_seen_s: float | None = None
 
     @property
     def mode(self) -> Px4Mode:
@@ -327,6 +349,8 @@ class ArduCopterCommander:
             return ACCEPTED
         if self.copter_mode in NOT_ARMABLE:
             return self._refuse_arm(f"{self.copter_mode.name} mode not armable", prearm=False)
+        if self.gcs_failsafe:
+            return self._refuse_arm("GCS failsafe on", prearm=False)
         if self._wire["ARMING_CHECK"] != 0 and self._battery_v < self._wire["BATT_ARM_VOLT"]:
             return self._refuse_arm(PREARM_BATTERY_TEXT, prearm=True)
         self.armed = True
@@ -344,17 +368,49 @@ class ArduCopterCommander:
         self.messages.append((SEVERITY_INFO, reason))
         return ACCEPTED
 
+    def heard(self, system_id: int, now_s: float) -> None:
+        """A HEARTBEAT from ``system_id``: the GCS failsafe's, when it is MAV_GCS_SYSID."""
+        if system_id == self._wire["MAV_GCS_SYSID"]:
+            self._gcs_seen_s = now_s
+
+    def _check_gcs_failsafe(self, now_s: float, landed: bool) -> None:
+        """ArduCopter's ``failsafe_gcs_check`` and ``failsafe_gcs_on_event`` (module docstring)."""
+        setting = self._wire["FS_GCS_ENABLE"]
+        if setting == 0 or self._gcs_seen_s is None:
+            return
+        silent = now_s - self._gcs_seen_s > self._wire["FS_GCS_TIMEOUT"]
+        if self.gcs_failsafe and not silent:
+            self.gcs_failsafe = False
+            self.messages.append((SEVERITY_WARNING, "GCS Failsafe Cleared"))
+        if self.gcs_failsafe or not silent:
+            return
+        self.gcs_failsafe = True
+        options = int(self._wire["FS_OPTIONS"])
+        if not self.armed:
+            self.messages.append((SEVERITY_WARNING, "GCS Failsafe"))
+        elif landed:
+            self.messages.append((SEVERITY_WARNING, "GCS Failsafe - Disarming"))
+            self.disarm(landed=True, forced=False)
+        elif self.copter_mode is CopterMode.LAND and options & FS_OPTION_CONTINUE_IF_LANDING:
+            self.messages.append((SEVERITY_WARNING, "GCS Failsafe - Continuing Landing"))
+        elif self.copter_mode in PILOT_CONTROLLED_MODES and options & FS_OPTION_CONTINUE_IF_PILOT_CONTROL:
+            self.messages.append((SEVERITY_WARNING, "GCS Failsafe - Continuing Pilot Control"))
+        else:
+            self.messages.append((SEVERITY_WARNING, "GCS Failsafe"))
+            self._enter(CopterMode.LAND if setting == FS_GCS_LAND else CopterMode.RTL)
+
     def update(self, now_s: float, offboard_signal: bool, landed: bool) -> None:
-        """Advance to ``now_s``: GUID_TIMEOUT (``offboard_signal`` is fresh within it), LAND's and
-        DISARM_DELAY's disarms."""
+        """Advance to ``now_s``: GUID_TIMEOUT (``offboard_signal`` is fresh within it), the GCS
+        failsafe, LAND's and DISARM_DELAY's disarms."""
         self.guided_stale = not offboard_signal
         if landed and not self._was_landed:
             self._landed_at_s = now_s
         self._was_landed = self._landed = landed
+        self._check_gcs_failsafe(now_s, landed)
         if not (self.armed and landed):
             return
         on_ground_s = now_s - self._landed_at_s
-        if self.copter_mode is CopterMode.LAND:
+        if self.copter_mode in (CopterMode.LAND, CopterMode.RTL):      # RTL ends in a landing
             if on_ground_s >= LAND_DISARM_AFTER_TOUCHDOWN_S - self._internal["LNDMC_TRIG_TIME"]:
                 self.disarm(landed=True, forced=False)
             return

@@ -105,6 +105,11 @@ class Commander:
     def _say(self, severity: int, text: str) -> None:
         self.messages.append((severity, text))
 
+    def heard(self, system_id: int, now_s: float) -> None:
+        """A HEARTBEAT from ``system_id``: nothing here (PX4's data-link-loss failsafe, on a
+        ground station's heartbeats, is not reproduced; its offboard-loss failsafe is, on the
+        setpoints)."""
+
     def _enter(self, mode: Px4Mode) -> None:
         if mode is not self.mode:
             self.mode = mode

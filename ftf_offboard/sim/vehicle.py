@@ -83,6 +83,8 @@ class VehicleCounters:
     invalid: int = 0
     commands: int = 0
     setpoints: int = 0
+    heartbeats: int = 0
+    """HEARTBEATs of other systems (a ground station's, a supervisor's)."""
     signing_setups: int = 0
     """SETUP_SIGNING messages that set or cleared the key."""
 
@@ -299,6 +301,10 @@ class Vehicle:
             result = UNSUPPORTED
         self._ack(link, addr, message, command, result)
 
+    def _heartbeat(self, link: Link, message: Any, addr: Address) -> None:
+        self.counters.heartbeats += 1
+        self.commander.heard(message.get_srcSystem(), self.fleet.clock.now_s)
+
     def _set_mode(self, link: Link, message: Any, addr: Address) -> None:
         if not message.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.counters.invalid += 1
@@ -503,6 +509,7 @@ class _Handler:
 _HANDLERS: dict[int, _Handler] = {
     mavlink.MAVLINK_MSG_ID_COMMAND_LONG: _Handler(Vehicle._command_long),
     mavlink.MAVLINK_MSG_ID_COMMAND_INT: _Handler(Vehicle._command_int),
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: _Handler(Vehicle._heartbeat),
     mavlink.MAVLINK_MSG_ID_SET_MODE: _Handler(Vehicle._set_mode),
     mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _Handler(Vehicle._set_attitude_target),
     mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _Handler(Vehicle._set_position_target),

@@ -266,6 +266,74 @@ def test_after_guid_timeout_it_levels_and_holds_altitude_still_armed_in_guided_n
         assert heartbeat.base_mode & ARMED and heartbeat.custom_mode == GUIDED_NOGPS
 
 
+def _fly_watching(thread: SwarmThread, client: TcpClient, seconds: float,
+                  heartbeats: bool) -> tuple[list[tuple[float, str]], float]:
+    """Hover setpoints at 50 Hz for ``seconds`` of simulated time, our HEARTBEAT twice a second
+    when ``heartbeats``: the STATUSTEXTs and the modes the vehicle reported, with their times, and
+    the time of our last heartbeat (−inf: none)."""
+    swarm = thread.swarm
+    assert swarm is not None
+    seen: list[tuple[float, str]] = []
+    end = thread.call(lambda: swarm.sim_time_s) + seconds
+    last_heartbeat = -math.inf
+    while (now := thread.call(lambda: swarm.sim_time_s)) < end:
+        _send_attitude(client, 0.0, 0.0, HOVER_THRUST)
+        if heartbeats and now - last_heartbeat >= 0.5:
+            client.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                      mavlink.MAV_STATE_ACTIVE)
+            last_heartbeat = now
+        while (message := client.connection.recv_match(blocking=False)) is not None:
+            if message.get_srcSystem() != client.target_system:
+                continue
+            if message.get_type() == "STATUSTEXT":
+                seen.append((now, message.text))
+            elif message.get_type() == "HEARTBEAT":
+                seen.append((now, f"mode {message.custom_mode}"))
+        time.sleep(0.02)
+    return seen, last_heartbeat
+
+
+def test_the_gcs_failsafe_returns_a_flying_vehicle_when_its_ground_stations_heartbeats_stop() -> None:
+    """FS_GCS_ENABLE 1 and MAV_GCS_SYSID our system (FS_GCS_TIMEOUT 2 s here): while our
+    heartbeats come it flies on in GUIDED_NOGPS; FS_GCS_TIMEOUT after the last, "GCS Failsafe" and
+    RTL, though its setpoints still come; our next heartbeat clears it ("GCS Failsafe Cleared")."""
+    params = {"GUID_OPTIONS": 8, "FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 2.0, "MAV_GCS_SYSID": GCS_SYSTEM_ID}
+    with ardupilot_vehicle(params=params) as (thread, client):
+        _heartbeat(client)
+        client.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                  mavlink.MAV_STATE_ACTIVE)
+        _arm_in_guided_nogps(thread, client)
+        _stream(thread, client, 1.0, 0.0, 0.0, HOVER_THRUST + 0.1)
+        heard, silent_from = _fly_watching(thread, client, 4.0, heartbeats=True)
+        assert f"mode {GUIDED_NOGPS}" in {what for _, what in heard[-5:]}
+        assert not any("Failsafe" in what for _, what in heard), heard
+        silent, _ = _fly_watching(thread, client, 4.0, heartbeats=False)
+        failsafe = next(t for t, what in silent if what == "GCS Failsafe") - silent_from
+        assert 2.0 <= failsafe <= 2.6, (failsafe, silent)
+        assert next(t for t, what in silent if what == "mode 6") - silent_from <= 3.2, silent   # RTL
+        again, _ = _fly_watching(thread, client, 1.0, heartbeats=True)
+        assert "GCS Failsafe Cleared" in {what for _, what in again}, again
+
+
+def test_after_a_gcs_failsafe_on_the_ground_arming_waits_for_the_ground_station() -> None:
+    """Heard once, then silent for FS_GCS_TIMEOUT: disarmed, it only says "GCS Failsafe"; arming
+    is refused ("Arm: GCS failsafe on") until our next heartbeat clears it, then accepted."""
+    params = {"FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 2.0, "MAV_GCS_SYSID": GCS_SYSTEM_ID}
+    with ardupilot_vehicle(params=params) as (_, client):
+        _heartbeat(client)
+        client.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                  mavlink.MAV_STATE_ACTIVE)
+        assert "GCS Failsafe" in _statustexts(client, 3.5)
+        client.mav.set_mode_send(1, 1, GUIDED_NOGPS)
+        client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)
+        assert client.wait("COMMAND_ACK").result == FAILED
+        assert "Arm: GCS failsafe on" in _statustexts(client, 0.5)
+        client.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                  mavlink.MAV_STATE_ACTIVE)
+        assert "GCS Failsafe Cleared" in _statustexts(client, 0.5)
+        assert client.command_acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0) == [mavlink.MAV_RESULT_ACCEPTED]
+
+
 def _ready(child: Any) -> str:
     line = child.stdout.readline()
     assert line.startswith("ready:"), (line, child.stderr.read() if child.poll() is not None else "")

@@ -87,9 +87,9 @@ def test_the_first_key_is_taken_unsigned_and_then_holds_on_every_link() -> None:
         client.mav.signing.sign_outgoing = False
         client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
         assert _settle_counter(thread, "bad_signature", refused) == refused + 1  # unsigned: refused
-        ignored = _counter(thread, "not_handled")
+        heard = _counter(thread, "heartbeats")
         client.mav.heartbeat_send(6, 8, 0, 0, 0)
-        assert _settle_counter(thread, "not_handled", ignored) == ignored + 1  # HEARTBEAT still gets in
+        assert _settle_counter(thread, "heartbeats", heard) == heard + 1  # HEARTBEAT still gets in
         assert _counter(thread, "bad_signature") == refused + 1
         client.close()
         gcs.close()
