@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from e2e_flights import tlog_messages
+from e2e_flights import tlog_messages, wait_for_rows
 from pymavlink import mavutil
 
 from ftf_offboard.ports import free_udp_port_block
@@ -191,16 +191,7 @@ def test_a_killed_supervisors_builtin_ardupilot_vehicles_return_on_the_gcs_fails
     run_dir = tmp_path / "run"
     flight = children.ftf_offboard("fly", str(_config(tmp_path, tcp_base)), "--clock", "vehicle", "--out",
                                    str(run_dir), "--quiet")
-    deadline = time.monotonic() + 200.0
-    while time.monotonic() < deadline:
-        assert flight.poll() is None, flight.stderr.read()
-        try:
-            series = formation_series(run_dir)
-        except (OSError, ValueError, KeyError):
-            series = None
-        if series is not None and series.tau_s[-1] >= 3.0:
-            break
-        time.sleep(0.2)
+    wait_for_rows(run_dir, _three_seconds_of_formation, flight)
     flight.kill()
     flight.wait()
     ground = [mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp_base + k}", source_system=250) for k in range(3)]
@@ -230,6 +221,11 @@ def test_a_killed_supervisors_builtin_ardupilot_vehicles_return_on_the_gcs_fails
         for link in ground:
             link.close()
     assert sim.poll() is None
+
+
+def _three_seconds_of_formation(rows: list[dict[str, str]]) -> bool:
+    times = [float(row["time_s"]) for row in rows if row["phase"] == "formation"]
+    return bool(times) and times[-1] - times[0] >= 3.0
 
 
 def _local_position(link: Any, k: int) -> Any:
