@@ -185,12 +185,12 @@ def _wait_for_formation(run_dir: Path, child: subprocess.Popen[str], seconds: fl
 
 
 class _Observer:
-    """A ground station on one vehicle's second SITL port."""
+    """A ground station on one vehicle's second SITL port (by default system 250, component 190)."""
 
-    def __init__(self, fleet: Fleet, k: int) -> None:
+    def __init__(self, fleet: Fleet, k: int, source_system: int = 250, source_component: int = 190) -> None:
         self.system_id = fleet.system_id(k)
-        self.link = mavutil.mavlink_connection(f"tcp:127.0.0.1:{fleet.observer_port(k)}", source_system=250,
-                                               source_component=190)
+        self.link = mavutil.mavlink_connection(f"tcp:127.0.0.1:{fleet.observer_port(k)}", source_system=source_system,
+                                               source_component=source_component)
         self.link.mav.request_data_stream_send(self.system_id, 1, 0, 10, 1)
 
     def heartbeat(self, timeout_s: float = 5.0):  # type: ignore[no-untyped-def]
@@ -477,19 +477,18 @@ def _clear_gcs_failsafe(fleet: Fleet, k: int, timeout_s: float = 15.0) -> None:
     "GCS Failsafe Cleared". What the next ``fly`` does by itself while MAV_GCS_SYSID names it:
     a vehicle whose GCS failsafe fired refuses to arm ("Arm: GCS failsafe on") until it hears its
     GCS again, and with FS_GCS_ENABLE set back to 0 first it would never check again."""
-    link = mavutil.mavlink_connection(f"tcp:127.0.0.1:{fleet.observer_port(k)}", source_system=SUPERVISOR_SYSTEM_ID,
-                                      source_component=191)
+    supervisor = _Observer(fleet, k, SUPERVISOR_SYSTEM_ID, 191)
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            link.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
-                                    0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
-            text = link.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
-            if text is not None and text.get_srcSystem() == fleet.system_id(k) and "failsafe cleared" in text.text.lower():
+            supervisor.link.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                               mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
+            text = supervisor.link.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+            if text is not None and text.get_srcSystem() == supervisor.system_id and "failsafe cleared" in text.text.lower():
                 return
         pytest.fail(f"ap_{k}: no 'GCS Failsafe Cleared' within {timeout_s:g} s of our heartbeats")
     finally:
-        link.close()
+        supervisor.close()
 
 
 def _set_parameter(fleet: Fleet, k: int, name: str, value: float) -> None:
