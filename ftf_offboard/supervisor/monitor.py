@@ -7,10 +7,12 @@ Two checks run every formation tick, on what the tick itself computed (no extra 
   must be within ``tolerance_m`` (one late sample on a loaded machine is no divergence);
 - **bang-bang at the tilt limit**: a vehicle whose limited command sits on the tilt limit for
   more than ``saturation_fraction`` of the last ``saturation_window_s`` *and* swings across
-  (the horizontal command turning by more than 90° between ticks) at least
-  :data:`MIN_REVERSALS` times in that window is in the limit cycle of a loop too fast for its
-  autopilot's inner loop. A command held on the limit in one direction (a large start error
-  closing, as in the paper's Section 4) is no cycle and is left alone.
+  from the limit to the limit (a command on the limit turned by more than 90° from the last
+  command that was on the limit) at least :data:`MIN_REVERSALS` times in that window is in the
+  limit cycle of a loop too fast for its autopilot's inner loop. A command held on the limit in
+  one direction (a large start error closing, as in the paper's Section 4) is no cycle and is
+  left alone, and so is one that leaves the limit and then jitters about zero while the
+  vehicle brakes (small commands turning by more than 90° tick to tick are no swing).
 
 - **observer at its cap**: the translational observer's estimate held at its cap on some axis
   for a whole saturation window means the inner-loop model does not match the vehicle (a
@@ -33,9 +35,10 @@ from ftf_offboard.config import ConvergenceMonitorConfig
 TILT_LIMIT_MARGIN_RAD = math.radians(0.5)
 """A commanded tilt within this of the limit counts as on the limit, rad."""
 MIN_REVERSALS = 4
-"""Swings of the horizontal command across (> 90° between ticks) in one window that make a
-saturated command a limit cycle: PX4's 1.26 Hz cycle swings 5 times in 2 s, a large start
-error overshooting once or twice (the paper's Section 4) is no cycle."""
+"""Swings of the horizontal command from the limit across to the limit (> 90° from the last
+command on the limit) in one window that make a saturated command a limit cycle: PX4's 1.26 Hz
+cycle swings 5 times in 2 s, a large start error overshooting once or twice (the paper's
+Section 4) is no cycle."""
 
 
 class ConvergenceMonitor:
@@ -53,10 +56,11 @@ class ConvergenceMonitor:
                  period_s: float, report: Callable[[str, bool], None]) -> None:
         self.config = config
         self._tilt_threshold = max_tilt_rad - TILT_LIMIT_MARGIN_RAD
-        self._window = max(1, int(round(config.saturation_window_s / period_s)))
+        self._window = max(1, round(config.saturation_window_s / period_s))
         self._saturated = np.zeros((self._window, count), dtype=bool)
         self._reversed = np.zeros((self._window, count), dtype=bool)
-        self._last_horizontal = np.zeros((count, 2))
+        self._last_on_limit = np.zeros((count, 2))
+        """Each vehicle's last horizontal command that was on the tilt limit (zero before one)."""
         self._ticks = 0
         self._report = report
         self.findings: list[str] = []
@@ -78,14 +82,15 @@ class ConvergenceMonitor:
         tilt = np.arctan2(np.hypot(specific_thrust[:, 0], specific_thrust[:, 1]), specific_thrust[:, 2])
         row = self._ticks % self._window
         horizontal = specific_thrust[:, :2]
+        on_limit = tilt >= self._tilt_threshold
         self._saturated[row] = False
-        self._saturated[row, vehicles] = tilt >= self._tilt_threshold
+        self._saturated[row, vehicles] = on_limit
         self._capped[row] = False
         if disturbance_capped is not None:
             self._capped[row, vehicles] = disturbance_capped
         self._reversed[row] = False
-        self._reversed[row, vehicles] = np.einsum("ij,ij->i", horizontal, self._last_horizontal[vehicles]) < 0.0
-        self._last_horizontal[vehicles] = horizontal
+        self._reversed[row, vehicles] = on_limit & (np.einsum("ij,ij->i", horizontal, self._last_on_limit[vehicles]) < 0.0)
+        self._last_on_limit[vehicles[on_limit]] = horizontal[on_limit]
         self._ticks += 1
         if self._ticks >= self._window:
             fraction = self._saturated.mean(axis=0)

@@ -170,6 +170,28 @@ def test_monitor_reports_a_bang_bang_cycle_at_the_tilt_limit_but_not_a_held_limi
     assert len(found) == 1 and "a commanded at the tilt limit" in found[0][0] and found[0][1]
 
 
+def test_monitor_does_not_take_a_braking_jitter_after_a_held_limit_for_a_cycle() -> None:
+    """Real PX4, pins 1.5 (2026-12-24): 1.1 s on the limit closing a 7 m start error, then
+    commands of 1-6° of tilt turning by more than 90° tick to tick while the vehicle brakes.
+    Counting those turns as swings landed a converging formation 2.1 s in."""
+    monitor, found = _monitor()
+    at_limit = np.array([[0.0, 9.80665 * math.tan(math.radians(30.0)), 0.0], [0.1, 0.0, 0.0]])
+    for k in range(30):
+        monitor.observe(k * PERIOD_S, np.array([0, 1]), ["a", "b"], np.zeros((2, 3)), at_limit)
+    for k in range(30, 60):
+        jitter = np.array([[0.3, 1.0 if k % 2 else -1.0, 0.0], [0.1, 0.0, 0.0]])
+        monitor.observe(k * PERIOD_S, np.array([0, 1]), ["a", "b"], np.zeros((2, 3)), jitter)
+    assert found == [], "small commands flipping about zero are not a swing from the limit to the limit"
+    for k in range(60, 120):
+        side = 1.0 if (k // 8) % 2 else -1.0
+        swing = np.array([[0.0, side * 9.80665 * math.tan(math.radians(30.0)), 0.0], [0.1, 0.0, 0.0]])
+        if k % 8 == 0:
+            swing[0] = [0.3, 0.0, 0.0]
+        monitor.observe(k * PERIOD_S, np.array([0, 1]), ["a", "b"], np.zeros((2, 3)), swing)
+    assert len(found) == 1 and "a commanded at the tilt limit" in found[0][0], \
+        "a swing from the limit to the limit through an unsaturated tick is a cycle"
+
+
 def test_monitor_reports_a_missed_deadline_once_and_only_after_it() -> None:
     monitor, found = _monitor("warn")
     errors = np.array([[0.3, 0.0, 0.0], [0.0, 0.0, 0.0]])
