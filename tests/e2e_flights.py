@@ -110,17 +110,18 @@ min_separation_m = 1.0
 
 
 def start_simulator(children: Any, target_base_port: int, bind_base_port: int, *, one_port: bool = False,
-                    signing_key: str | None = None, params: tuple[str, ...] = ()) -> Any:
+                    signing_key: str | None = None, params: tuple[str, ...] = (), inner_loop: str = "paper") -> Any:
     """The built-in simulator, 3 vehicles at (39), lockstep at 50 Hz (and 4× real time while
-    nothing streams), the paper's inner loop (these flights check the paper's law end to end,
-    so the vehicle flies the attitude law (27) the law assumes); returns once it is bound.
+    nothing streams), the paper's inner loop unless ``inner_loop`` says ``px4`` (these flights
+    check the paper's law end to end, so the vehicle flies the attitude law (27) the law
+    assumes); returns once it is bound.
     ``one_port``: every vehicle sends to ``target_base_port`` (PX4 instances beyond 10 do).
     ``signing_key``: 64 hex digits, the vehicles sign and check MAVLink 2 signatures.
     ``params``: ``NAME=VALUE`` parameters set on every vehicle."""
     child = children.ftf_offboard(
         "sim", "--count", "3", "--target-base-port", str(target_base_port), "--bind-base-port",
         str(bind_base_port), "--gcs-port", "0", f"--initial-positions={INITIAL_POSITIONS}", "--lockstep", "--lockstep-period", "0.02",
-        "--speed", str(SPEED_OUTSIDE_LOCKSTEP), "--inner-loop", "paper",
+        "--speed", str(SPEED_OUTSIDE_LOCKSTEP), "--inner-loop", inner_loop,
         *(["--single-target-port"] if one_port else []),
         *(["--signing-key", signing_key] if signing_key else []),
         *(argument for param in params for argument in ("--param", param)))
