@@ -6,10 +6,10 @@ exactly as the docs tell a user to. They run when that tool is present (CI has i
 skipped with a one-line reason elsewhere. PX4's instance numbers and ports (14540+i, 18570+i)
 are fixed, so they run one at a time; every instance a test starts is stopped by it.
 
-What they hold the formation to is what the compensated law achieves today on this machine
-class (docs/inner-loop.md has the measurements): issue 11's pairwise 0.10 m and 0.25 m within
-20 s, but max‖e_i‖ 0.11–0.16 m over the last 10 s where the issue asks 0.10 m (EKF2's own
-wander at the loop's frequencies sets that floor).
+What they hold the formation to (docs/inner-loop.md has the measurements): issue 11's 0.10 m
+for max‖e_i‖ over the last 10 s of the shipped config's 60 s formation and 0.25 m within 20 s;
+pairwise distances within 0.15 m, where the issue asks 0.10 m (two vehicles' independent EKF2
+wanders meet in a pair's gap: 0.056–0.128 m in fourteen flights).
 """
 
 from __future__ import annotations
@@ -35,20 +35,24 @@ from benchmarks.real_px4_formation import CONFIG, PX4_SIH, fly, fly_builtin, sta
 from ftf_offboard.run_metrics import formation_figures, formation_series
 from ftf_offboard.supervisor.autopilot import NEEDED_GLOBAL_POSITION_RATE_HZ
 
-STEADY_ERROR_BOUND_M = 0.13
-"""max‖e_i‖ over the last 10 s of the formation phase, judged from PX4's own telemetry, m
-(measured 0.084–0.093 m with the shipped graph, every vehicle pinned; issue 11 asks 0.10 m;
-EKF2's own wander at 1–8 s periods sets the floor, docs/inner-loop.md)."""
+STEADY_ERROR_BOUND_M = 0.10
+"""max‖e_i‖ over the last 10 s of the shipped config's 60 s formation, judged from PX4's own
+telemetry, m: issue 11's figure (measured 0.069–0.093 m in fourteen flights, every vehicle
+pinned at 1.5; EKF2's own wander at 1–8 s periods sets the floor, docs/inner-loop.md)."""
+SHORT_FLIGHT_STEADY_ERROR_BOUND_M = 0.13
+"""max‖e_i‖ over the last seconds of the shorter flights of the shipped config (the agents' 40 s,
+the needed streams' 20 s), m: fewer seconds past the start transient, and agents whose ticks
+are not one process's."""
 PAPER_GRAPH = 'topology = "path"\npins = { px4_0 = 1.0 }'
 """The paper's graph on the three vehicles: a path with only px4_0 pinned (the cut-off tests)."""
 PAPER_GRAPH_STEADY_ERROR_BOUND_M = 0.2
 """max‖e_i‖ over the last 10 s with :data:`PAPER_GRAPH`, m (measured 0.11–0.17 m)."""
 PAIRWISE_BOUND_M = 0.15
 """How far every pairwise distance may be from the shape's over the last 10 s, m (measured
-0.07–0.11 m; issue 11 asks 0.10 m)."""
+0.056–0.128 m in fourteen flights, twelve within 0.10 m; issue 11 asks 0.10 m)."""
 CONVERGENCE_BOUND_M = 0.25
 """max‖e_i‖ the formation must be within 20 s after it starts, m (issue 11's figure; measured:
-below 0.3 m from 5.7–6.1 s on)."""
+below it 4.2–4.5 s into the formation)."""
 STARVED_STEADY_ERROR_BOUND_M = 0.3
 """max‖e_i‖ over the last 10 s of a formation whose supervisor is stopped 20–60 ms of every
 80 ms, m (measured 0.16, 0.16, 0.18 and 0.21 m in four flights; 0.23 m at worst over any 5 s
@@ -277,7 +281,7 @@ def test_distributed_agents_fly_the_formation_on_real_px4(px4_fleet: Path, mosqu
         held_s[name] = summary["settle"]["land_s"] - summary["settle"]["start_s"]
         assert summary["convergence_monitor"]["findings"] == [], name
         error_m = _last_seconds_error_m(tmp_path / name, 10.0)
-        assert error_m < STEADY_ERROR_BOUND_M, (name, error_m)
+        assert error_m < SHORT_FLIGHT_STEADY_ERROR_BOUND_M, (name, error_m)
     assert max(held_s.values()) - min(held_s.values()) < 0.3, f"the agents landed at different times: {held_s}"
 
 
@@ -338,4 +342,4 @@ def test_needed_telemetry_streams_on_real_px4(px4_fleet: Path, tmp_path: Path) -
         assert abs(rates["GLOBAL_POSITION_INT"] - NEEDED_GLOBAL_POSITION_RATE_HZ) < 2.0, (name, rates)
     series = formation_series(run_dir)
     last = series.tau_s >= series.tau_s[-1] - 5.0
-    assert series.worst_error_m[last].max() < STEADY_ERROR_BOUND_M, series.worst_error_m[last].max()
+    assert series.worst_error_m[last].max() < SHORT_FLIGHT_STEADY_ERROR_BOUND_M, series.worst_error_m[last].max()
