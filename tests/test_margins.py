@@ -50,7 +50,7 @@ def test_the_vertical_axis_uses_the_thrusts_dead_time_and_lag() -> None:
 
 def test_check_prints_both_axes_margins_and_names_an_unstable_one(tmp_path: Path) -> None:
     report = "\n".join(report_lines(load_config(REPO / "sitl" / "px4_sitl_3.toml", probe_ports=False)))
-    assert "fastest mode with prediction: horizontal phase margin 48°, gain margin 1.83; vertical phase margin" in report
+    assert "fastest mode with prediction: horizontal phase margin 37°, gain margin 1.53; vertical phase margin" in report
     assert "UNSTABLE" not in report
     text = (REPO / "sitl" / "px4_sitl_3.toml").read_text()
     slow_thrust = text.replace("[control.inner_loop]", "[control.inner_loop]\nthrust_delay_s = 0.3", 1)

@@ -9,7 +9,7 @@ are fixed, so they run one at a time; every instance a test starts is stopped by
 What they hold the formation to (docs/inner-loop.md has the measurements): issue 11's 0.10 m
 for max‖e_i‖ over the last 10 s of the shipped config's 60 s formation and 0.25 m within 20 s;
 pairwise distances within 0.15 m, where the issue asks 0.10 m (two vehicles' independent EKF2
-wanders meet in a pair's gap: 0.056–0.128 m in fourteen flights).
+wanders meet in a pair's gap: 0.042–0.101 m in ten flights).
 """
 
 from __future__ import annotations
@@ -37,8 +37,9 @@ from ftf_offboard.supervisor.autopilot import NEEDED_GLOBAL_POSITION_RATE_HZ
 
 STEADY_ERROR_BOUND_M = 0.10
 """max‖e_i‖ over the last 10 s of the shipped config's 60 s formation, judged from PX4's own
-telemetry, m: issue 11's figure (measured 0.069–0.093 m in fourteen flights, every vehicle
-pinned at 1.5; EKF2's own wander at 1–8 s periods sets the floor, docs/inner-loop.md)."""
+telemetry, m: issue 11's figure (measured 0.074–0.098 m in ten flights, every vehicle pinned at
+1.5, the triangle's three sides at 0.5; EKF2's own wander at 1–8 s periods sets the floor,
+docs/inner-loop.md)."""
 SHORT_FLIGHT_STEADY_ERROR_BOUND_M = 0.13
 """max‖e_i‖ over the last seconds of the shorter flights of the shipped config (the agents' 40 s,
 the needed streams' 20 s), m: fewer seconds past the start transient, and agents whose ticks
@@ -49,7 +50,7 @@ PAPER_GRAPH_STEADY_ERROR_BOUND_M = 0.2
 """max‖e_i‖ over the last 10 s with :data:`PAPER_GRAPH`, m (measured 0.11–0.17 m)."""
 PAIRWISE_BOUND_M = 0.15
 """How far every pairwise distance may be from the shape's over the last 10 s, m (measured
-0.056–0.128 m in fourteen flights, twelve within 0.10 m; issue 11 asks 0.10 m)."""
+0.042–0.101 m in ten flights, nine within 0.10 m; issue 11 asks 0.10 m)."""
 CONVERGENCE_BOUND_M = 0.25
 """max‖e_i‖ the formation must be within 20 s after it starts, m (issue 11's figure; measured:
 below it 4.2–4.5 s into the formation)."""
