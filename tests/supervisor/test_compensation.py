@@ -19,6 +19,8 @@ from ftf_offboard.supervisor.monitor import ConvergenceMonitor
 from ftf_offboard.trajectories import WaypointTrajectory
 
 PERIOD_S = 0.02
+AT_30_DEG_MPS2 = 9.80665 * math.tan(math.radians(30.0))
+"""The horizontal acceleration of a command on the monitor's 30° tilt limit (with the g it adds), m/s²."""
 
 
 def _airborne_with_vertical_acceleration(gains: ObserverGains, cap: float, accel_z: float,
@@ -160,7 +162,7 @@ def _monitor(action: str = "land") -> tuple[ConvergenceMonitor, list[tuple[str, 
 
 def test_monitor_reports_a_bang_bang_cycle_at_the_tilt_limit_but_not_a_held_limit() -> None:
     monitor, found = _monitor()
-    at_limit = np.array([[9.80665 * math.tan(math.radians(30.0)), 0.0, 0.0], [0.1, 0.0, 0.0]])
+    at_limit = np.array([[AT_30_DEG_MPS2, 0.0, 0.0], [0.1, 0.0, 0.0]])
     for k in range(60):
         monitor.observe(k * PERIOD_S, np.array([0, 1]), ["a", "b"], np.zeros((2, 3)), at_limit)
     assert found == [], "a command held on the limit in one direction is a closing start error"
@@ -175,7 +177,7 @@ def test_monitor_does_not_take_a_braking_jitter_after_a_held_limit_for_a_cycle()
     commands of 1-6° of tilt turning by more than 90° tick to tick while the vehicle brakes.
     Counting those turns as swings landed a converging formation 2.1 s in."""
     monitor, found = _monitor()
-    at_limit = np.array([[0.0, 9.80665 * math.tan(math.radians(30.0)), 0.0], [0.1, 0.0, 0.0]])
+    at_limit = np.array([[0.0, AT_30_DEG_MPS2, 0.0], [0.1, 0.0, 0.0]])
     for k in range(30):
         monitor.observe(k * PERIOD_S, np.array([0, 1]), ["a", "b"], np.zeros((2, 3)), at_limit)
     for k in range(30, 60):
@@ -184,7 +186,7 @@ def test_monitor_does_not_take_a_braking_jitter_after_a_held_limit_for_a_cycle()
     assert found == [], "small commands flipping about zero are not a swing from the limit to the limit"
     for k in range(60, 120):
         side = 1.0 if (k // 8) % 2 else -1.0
-        swing = np.array([[0.0, side * 9.80665 * math.tan(math.radians(30.0)), 0.0], [0.1, 0.0, 0.0]])
+        swing = np.array([[0.0, side * AT_30_DEG_MPS2, 0.0], [0.1, 0.0, 0.0]])
         if k % 8 == 0:
             swing[0] = [0.3, 0.0, 0.0]
         monitor.observe(k * PERIOD_S, np.array([0, 1]), ["a", "b"], np.zeros((2, 3)), swing)
