@@ -231,7 +231,7 @@ class Flight:
             links = await Links.open(config.vehicles, state, self.logs.tlogs)
             self.link_quality = LinkQualityMonitor(links.sequences(), self.names, policy_of(config.failsafe))
             sequencer = Sequencer(config, state, links, self.law.formation_gate, self.law.end_gate,
-                                  lambda: self._law_velocities(state))
+                                  lambda: self._law_velocities(state), stream_while_landing=self.clock_kind == "vehicle")
             self._sequencer = sequencer
             self._install_signals(sequencer)
             flying = sequencer

@@ -20,6 +20,10 @@ Rules that hold in every phase:
   and by ``safety.separation_action`` the formation lands.
 - At the formation's start the vehicles take the slots of least total squared travel
   (:mod:`ftf_offboard.slots`), unless ``formation.assign_slots`` is false.
+- On the vehicles' clock (the built-in simulator, ``stream_while_landing``) the landing phase
+  streams the idle level setpoint to every vehicle landing or landed: the autopilot ignores it
+  outside OFFBOARD, and a lockstep simulator advances its clock on setpoints, so the landing is
+  stepped as fast as the supervisor ticks instead of in real time.
 - End of the trajectory: the formation holds at the leader's last point, at rest, for
   ``mission.settle_s`` and until every vehicle is slower than ``mission.rest_speed_mps``; then
   it lands. Ctrl-C/SIGTERM or a failure: every vehicle we command lands at once. The sequence
@@ -208,14 +212,16 @@ class Sequencer:
     gives the ``(n, 3)`` ENU velocities the takeoff's and the end's rest checks and the speed
     limit judge: the law's (the reported ones corrected by their disagreement with the reported
     positions, :class:`~ftf_offboard.supervisor.compensation.VelocityBias`); the state's
-    reported velocities when not given.
+    reported velocities when not given. ``stream_while_landing``: in the landing phase, stream
+    the idle level setpoint to the vehicles landing or landed (see the module docstring).
     """
 
     def __init__(self, config: FlightConfig, state: FleetState, links: Links,
                  formation_gate: FormationGate = start_at_once, end_gate: EndGate = land_when_at_rest,
-                 velocities: Callable[[], np.ndarray] | None = None) -> None:
+                 velocities: Callable[[], np.ndarray] | None = None, stream_while_landing: bool = False) -> None:
         n = len(config.vehicles)
         self.config = config
+        self.stream_while_landing = stream_while_landing
         self.state = state
         self.links = links
         self.period_s = 1.0 / config.control_rate_hz
@@ -799,6 +805,8 @@ class Sequencer:
             names = ", ".join(self.config.vehicles[i].name for i in landing)
             self.record.failure = self.record.failure or f"{names} did not disarm within {LAND_TIMEOUT_S:g} s"
             self._finish(now_s)
+        if self.stream_while_landing and self.phase is Phase.LAND:
+            return TickPlan(np.flatnonzero([t.role in (Role.LANDING, Role.LANDED) for t in self.tracks]), None, None)
         return self._no_stream()
 
     def _finish(self, now_s: float) -> None:

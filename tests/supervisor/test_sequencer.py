@@ -86,10 +86,12 @@ class Fleet:
 
 
 def _flying(fleet: Fleet, links: Links, phase: Phase = Phase.FORMATION,
-            end_gate: EndGate = land_when_at_rest, velocities: Callable[[], np.ndarray] | None = None) -> Sequencer:
+            end_gate: EndGate = land_when_at_rest, velocities: Callable[[], np.ndarray] | None = None,
+            stream_while_landing: bool = False) -> Sequencer:
     """A sequencer past connect/OFFBOARD/arm, every vehicle commanded and seen in OFFBOARD."""
     fleet.all(0.0)
-    sequencer = Sequencer(fleet.config, fleet.state, links, end_gate=end_gate, velocities=velocities)
+    sequencer = Sequencer(fleet.config, fleet.state, links, end_gate=end_gate, velocities=velocities,
+                          stream_while_landing=stream_while_landing)
     sequencer.step(0.0)  # connect: every vehicle is ready
     assert sequencer.phase is Phase.STREAM
     for track in sequencer.tracks:
@@ -345,6 +347,30 @@ def test_while_landing_a_mode_other_than_land_is_a_pilot(tmp_path: Path) -> None
         fleet.heartbeat(2, Px4Mode.AUTO_LAND, armed=False)
         sequencer.step(0.2)
         assert _roles(sequencer) == ["pilot", "landing", "landed"]
+
+    _run(tmp_path, check)
+
+
+@pytest.mark.parametrize("stream_while_landing", [False, True])
+def test_on_the_vehicle_clock_the_landing_streams_idle_setpoints_to_the_landing_and_landed_only(
+        tmp_path: Path, stream_while_landing: bool) -> None:
+    """A lockstep simulator advances on setpoints: on the vehicles' clock the landing keeps
+    streaming (the idle level setpoint, which PX4 ignores outside OFFBOARD) to every vehicle
+    landing or landed, never to a pilot's; on the wall clock it streams nothing."""
+    def check(fleet: Fleet, links: Links) -> None:
+        sequencer = _flying(fleet, links, stream_while_landing=stream_while_landing)
+        sequencer.request_stop("test")
+        fleet.all(0.1)
+        plan = sequencer.step(0.1)  # NAV_LAND sent
+        assert sequencer.phase is Phase.LAND
+        assert plan.vehicles.tolist() == ([0, 1, 2] if stream_while_landing else [])
+        assert plan.formation is None and plan.leader is None
+        fleet.all(0.2, Px4Mode.AUTO_LAND)
+        fleet.heartbeat(0, Px4Mode.POSCTL)
+        fleet.heartbeat(2, Px4Mode.AUTO_LAND, armed=False)
+        plan = sequencer.step(0.2)
+        assert _roles(sequencer) == ["pilot", "landing", "landed"]
+        assert plan.vehicles.tolist() == ([1, 2] if stream_while_landing else [])
 
     _run(tmp_path, check)
 
