@@ -31,6 +31,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ftf_offboard.config import ConvergenceMonitorConfig
+from ftf_offboard.laws.thrust import STANDARD_GRAVITY_MPS2
 
 TILT_LIMIT_MARGIN_RAD = math.radians(0.5)
 """A commanded tilt within this of the limit counts as on the limit, rad."""
@@ -78,7 +79,7 @@ class ConvergenceMonitor:
         if vehicles.size == 0:
             return
         specific_thrust = mu_limited.copy()
-        specific_thrust[:, 2] += 9.80665
+        specific_thrust[:, 2] += STANDARD_GRAVITY_MPS2  # the g the controller's tilt limit was applied with
         tilt = np.arctan2(np.hypot(specific_thrust[:, 0], specific_thrust[:, 1]), specific_thrust[:, 2])
         row = self._ticks % self._window
         horizontal = specific_thrust[:, :2]

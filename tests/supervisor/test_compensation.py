@@ -11,7 +11,7 @@ import pytest
 
 from ftf_offboard.config import ConvergenceMonitorConfig, load_config
 from ftf_offboard.errors import UsageError
-from ftf_offboard.laws import ObserverGains
+from ftf_offboard.laws import STANDARD_GRAVITY_MPS2, ObserverGains
 from ftf_offboard.laws.inner_loop import PX4_INNER_LOOP, InnerLoopModel
 from ftf_offboard.supervisor.compensation import InnerLoopCompensator, VelocityBias
 from ftf_offboard.supervisor.flight import leader_ahead
@@ -19,7 +19,7 @@ from ftf_offboard.supervisor.monitor import ConvergenceMonitor
 from ftf_offboard.trajectories import WaypointTrajectory
 
 PERIOD_S = 0.02
-AT_30_DEG_MPS2 = 9.80665 * math.tan(math.radians(30.0))
+AT_30_DEG_MPS2 = STANDARD_GRAVITY_MPS2 * math.tan(math.radians(30.0))
 """The horizontal acceleration of a command on the monitor's 30° tilt limit (with the g it adds), m/s²."""
 
 
