@@ -326,8 +326,8 @@ class Sequencer:
         self.record.phases.append((phase.value, now_s))
         self._event(f"{now_s:.2f} s: phase {phase.value}")
 
-    def _indices(self, role: Role) -> np.ndarray:
-        return np.array([i for i, t in enumerate(self.tracks) if t.role is role], dtype=np.intp)
+    def _indices(self, *roles: Role) -> np.ndarray:
+        return np.array([i for i, t in enumerate(self.tracks) if t.role in roles], dtype=np.intp)
 
     def _leave(self, vehicle: int, role: Role, reason: str, now_s: float) -> None:
         track = self.tracks[vehicle]
@@ -806,7 +806,7 @@ class Sequencer:
             self.record.failure = self.record.failure or f"{names} did not disarm within {LAND_TIMEOUT_S:g} s"
             self._finish(now_s)
         if self.stream_while_landing and self.phase is Phase.LAND:
-            return TickPlan(np.flatnonzero([t.role in (Role.LANDING, Role.LANDED) for t in self.tracks]), None, None)
+            return TickPlan(self._indices(Role.LANDING, Role.LANDED), None, None)
         return self._no_stream()
 
     def _finish(self, now_s: float) -> None:
