@@ -197,7 +197,8 @@ def test_swarm_packs_a_periods_telemetry_into_one_datagram_only_when_asked(pack:
 
 def _swarm_telemetry(count: int, seconds: float, signing_key: bytes | None = None) -> list[bytes]:
     """Every datagram ``count`` vehicles sharing one target port send in ``seconds`` of lockstep
-    time, stepped without a client."""
+    time, stepped without a client; vehicle i starts at its own point (i, 2 i, 0) m, so every
+    vehicle's positions differ from every other's."""
     import socket
 
     from ftf_offboard.ports import free_udp_port_block
@@ -210,7 +211,8 @@ def _swarm_telemetry(count: int, seconds: float, signing_key: bytes | None = Non
         listener.bind(("127.0.0.1", base))
         listener.setblocking(False)
         swarm = Swarm(SwarmOptions(count=count, target_base_port=base, single_target_port=True,
-                                   bind_base_port=base + 1, pack_datagrams=True, signing_key=signing_key))
+                                   bind_base_port=base + 1, pack_datagrams=True, signing_key=signing_key,
+                                   initial_positions_enu=[[i, 2.0 * i, 0.0] for i in range(count)]))
         await swarm.start(run_clock=False)
         datagrams = []
         for _ in range(round(seconds / 0.02)):
@@ -230,9 +232,9 @@ def _swarm_telemetry(count: int, seconds: float, signing_key: bytes | None = Non
 def test_a_large_fleet_packed_together_sends_what_a_small_one_sends_link_by_link() -> None:
     from ftf_offboard.sim.wire import FLEET_PACKING_MIN_LINKS
 
-    seconds = 0.5
+    seconds, large_count = 0.5, 2 * FLEET_PACKING_MIN_LINKS + 4
     per_vehicle: dict[int, dict[tuple[int, int], list[Any]]] = {}
-    for count in (FLEET_PACKING_MIN_LINKS - 1, FLEET_PACKING_MIN_LINKS + 4):
+    for count in (FLEET_PACKING_MIN_LINKS - 1, large_count):
         parser = new_codec(245, 190)
         received: dict[tuple[int, int], list[Any]] = {}
         sequences: dict[int, list[int]] = {}
@@ -248,8 +250,12 @@ def test_a_large_fleet_packed_together_sends_what_a_small_one_sends_link_by_link
     small, large = per_vehicle.values()
     for (system, message_id), messages in small.items():
         assert len(large[(system, message_id)]) == len(messages), (system, message_id)
-        if message_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-            assert [m.time_boot_ms for m in large[(system, message_id)]] == [m.time_boot_ms for m in messages]
+        if message_id in BATCH_BUILDERS:  # the fleet-packed streams: the same values, vehicle by vehicle
+            assert [m.to_dict() for m in large[(system, message_id)]] == [m.to_dict() for m in messages]
+    first_fixes = {(large[(system, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)][0].lat,
+                    large[(system, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)][0].lon)
+                   for system in range(1, large_count + 1)}
+    assert len(first_fixes) == large_count, "every vehicle reports its own position, not another's"
 
 
 def test_a_large_signed_fleet_signs_every_frame_link_by_link() -> None:
