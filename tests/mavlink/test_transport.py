@@ -226,3 +226,44 @@ def test_the_receive_buffer_holds_a_shared_ports_burst() -> None:
 
     cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
     assert asyncio.run(granted()) >= 2 * min(4 << 20, cap)
+
+
+def test_raw_frames_come_a_datagram_at_a_time_in_order_and_a_raising_handler_is_counted(udp_ports: Any) -> None:
+    """take_raw: a datagram of raw ids only is one call; a datagram mixing raw and other ids is
+    delivered frame by frame in its order; a raw handler that raises is counted and the next
+    datagram still arrives."""
+
+    async def scenario() -> None:
+        calls: list[tuple[str, list[int]]] = []
+
+        def on_message(message: Any, addr: tuple[str, int]) -> None:
+            calls.append(("message", [message.get_msgId()]))
+
+        def on_raw(frames: list[bytes], message_ids: list[int], addr: tuple[str, int]) -> None:
+            if 1 in message_ids:  # SYS_STATUS: this handler breaks its contract
+                raise ValueError("cannot take these")
+            assert [f[7] for f in frames] == message_ids
+            calls.append(("raw", message_ids))
+
+        port = udp_ports(1)
+        server = await MavlinkEndpoint.open(source_system=1, source_component=1, on_message=on_message,
+                                            local=(LOCALHOST, port))
+        server.take_raw({mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_ATTITUDE,
+                         mavlink2.MAVLINK_MSG_ID_SYS_STATUS}, on_raw)
+        client = await MavlinkEndpoint.open(source_system=255, source_component=190, on_message=Inbox(),
+                                            remote=(LOCALHOST, port))
+        codec = client.codec
+        heartbeat, attitude = client.pack(_heartbeat(codec)), client.pack(codec.attitude_encode(1, 0, 0, 0, 0, 0, 0))
+        ping = client.pack(codec.ping_encode(1, 2, 0, 0))
+        status = client.pack(codec.sys_status_encode(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        for datagram in ([heartbeat, attitude, attitude], [attitude, ping, heartbeat], [status], [heartbeat]):
+            client.send_frames(datagram)
+        for _ in range(200):
+            if len(calls) == 5:
+                break
+            await asyncio.sleep(0.01)
+        assert calls == [("raw", [0, 30, 30]), ("raw", [30]), ("message", [4]), ("raw", [0]), ("raw", [0])]
+        assert server.counters.handler_errors == 1
+        client.close(), server.close()
+
+    asyncio.run(scenario())
