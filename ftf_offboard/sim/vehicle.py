@@ -17,6 +17,7 @@ off, and only in a signed message.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
@@ -25,6 +26,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ftf_offboard.frames import GeodeticOrigin, euler_enu_from_unit_quaternion_ned, frd_to_flu, geodetic_from_enu, ned_to_enu, wrap_angle
+from ftf_offboard.mavlink.codec import padded_payload
 from ftf_offboard.mavlink.px4 import Px4Mode
 from ftf_offboard.mavlink.transport import Address, MavlinkEndpoint
 from ftf_offboard.sim.commander import (
@@ -57,6 +59,10 @@ _ATT_IGNORE_PITCH_RATE = 2
 _ATT_THRUST_BODY_SET = 32
 _ATT_IGNORE_THROTTLE = 64
 _ATT_IGNORE_ATTITUDE = 128
+_SET_ATTITUDE_TARGET = struct.Struct("<I4f3ffBBB")
+"""SET_ATTITUDE_TARGET's payload in wire order: time, q[4], body rates, thrust, target system and
+component, type mask (pymavlink's layout here, which predates the thrust_body extension: a frame
+carrying it is longer than the dialect allows and is refused before it reaches the vehicle)."""
 _POS_IGNORE_POSITION = (1, 2, 4)
 _POS_IGNORE_VELOCITY = (8, 16, 32)
 _POS_IGNORE_ACCELERATION = (64, 128, 256)
@@ -316,20 +322,41 @@ class Vehicle:
         self.commander.select_mode(mode, self.offboard_signal())
 
     def _set_attitude_target(self, link: Link, message: Any, addr: Address) -> None:
-        if message.target_component not in (0, COMPONENT_ID):
+        # pymavlink's dialect here predates the thrust_body extension (see _SET_ATTITUDE_TARGET).
+        thrust_body = getattr(message, "thrust_body", (0.0, 0.0, 0.0))
+        self._attitude_target(message.target_component, message.type_mask, *(float(value) for value in message.q),
+                              float(message.body_roll_rate), float(message.body_pitch_rate),
+                              float(message.body_yaw_rate), float(message.thrust), float(thrust_body[2]))
+
+    def attitude_target_frame(self, frame: bytes) -> None:
+        """:meth:`handle` of a checked unsigned SET_ATTITUDE_TARGET frame, read from its bytes
+        (the lockstep's hot path: no message object); the same checks, the same setpoint."""
+        (_, w, x, y, z, roll_rate, pitch_rate, yaw_rate, thrust, target_system, target_component,
+         mask) = _SET_ATTITUDE_TARGET.unpack_from(padded_payload(frame, _SET_ATTITUDE_TARGET.size))
+        if target_system != self.system_id:
             self.counters.other_system += 1
             return
-        mask = message.type_mask
+        self._attitude_target(target_component, mask, w, x, y, z, roll_rate, pitch_rate, yaw_rate, thrust, 0.0)
+        if self.commander.messages:
+            self._flush_statustext()
+
+    def _attitude_target(self, target_component: int, mask: int, w: float, x: float, y: float, z: float,
+                         roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_field: float,
+                         thrust_body_z: float) -> None:
+        """SET_ATTITUDE_TARGET's fields (quaternion FRD → NED, body rates FRD, thrust, the thrust
+        vector's z) into an offboard setpoint, or counted as invalid."""
+        if target_component not in (0, COMPONENT_ID):
+            self.counters.other_system += 1
+            return
         use_attitude = not mask & _ATT_IGNORE_ATTITUDE
         use_rates = not mask & _ATT_IGNORE_ROLL_RATE and not mask & _ATT_IGNORE_PITCH_RATE
         if mask & _ATT_THRUST_BODY_SET:
-            thrust = -float(message.thrust_body[2])
+            thrust = -thrust_body_z
         elif mask & _ATT_IGNORE_THROTTLE:
             thrust = 0.0
         else:
-            thrust = float(message.thrust)
-        w, x, y, z = (float(value) for value in message.q)
-        rates = (float(message.body_roll_rate), float(message.body_pitch_rate), float(message.body_yaw_rate))
+            thrust = thrust_field
+        rates = (roll_rate, pitch_rate, yaw_rate)
         norm = math.sqrt(w * w + x * x + y * y + z * z)
         valid = (
             (use_attitude or use_rates)

@@ -4,6 +4,7 @@ pymavlink packs from the builders' messages, and several frames share a datagram
 from __future__ import annotations
 
 import asyncio
+import math
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,12 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from ftf_offboard.frames import PX4_SITL_HOME
-from ftf_offboard.mavlink.codec import FramePacker, pack_wire_values, split_unsigned
+from ftf_offboard.mavlink.codec import (
+    FramePacker,
+    decode_valid_unsigned,
+    pack_wire_values,
+    split_unsigned,
+)
 from ftf_offboard.mavlink.transport import (
     MAX_DATAGRAM_BYTES,
     MavlinkEndpoint,
@@ -273,3 +279,58 @@ def test_a_large_signed_fleet_signs_every_frame_link_by_link() -> None:
             sequences.setdefault(message.get_srcSystem(), []).append(message.get_seq())
     assert parser.total_receive_errors == 0 and set(sequences) == set(range(1, count + 1))
     assert all(seqs == [k % 256 for k in range(len(seqs))] for seqs in sequences.values())
+
+
+def test_setpoints_read_from_bytes_act_exactly_like_message_objects() -> None:
+    """SET_ATTITUDE_TARGET through the bytes path (``Vehicle.attitude_target_frame``, what the
+    swarm's unsigned links take) and through pymavlink's message (``Vehicle.handle``): the same
+    setpoint and the same counters for attitudes, body rates, ignored thrust, the thrust_body
+    bit (its extension not sent: zero thrust), another system or component, a zero and a NaN
+    quaternion, a non-finite rate."""
+    from ftf_offboard.ports import free_udp_port_block
+    from ftf_offboard.sim import Swarm, SwarmOptions
+
+    codec = new_codec(245, 190)
+    cases = [  # (target system, target component, type mask, q, body rates, thrust)
+        (1, 1, 7, [0.9, 0.1, -0.2, 0.37], [0.0, 0.0, 0.0], 0.55),
+        (1, 0, 7, [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0.25),
+        (1, 1, 128, [1.0, 0.0, 0.0, 0.0], [0.3, -0.2, 0.1], 0.4),
+        (1, 1, 7 | 64, [0.7, 0.7, 0.0, 0.0], [0.0, 0.0, 0.0], 0.9),
+        (1, 1, 7 | 32, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.9),
+        (2, 1, 7, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.5),
+        (1, 9, 7, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.5),
+        (1, 1, 7, [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.5),
+        (1, 1, 7, [math.nan, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0.5),
+        (1, 1, 128, [1.0, 0.0, 0.0, 0.0], [math.inf, 0.0, 0.0], 0.5),
+    ]
+
+    def frame_of(target: int, component: int, mask: int, q: list[float], rates: list[float],
+                 thrust: float) -> tuple[bytes, Any]:
+        frame = bytes(codec.set_attitude_target_encode(20, target, component, mask, q, *rates, thrust).pack(codec))
+        return frame, decode_valid_unsigned(frame, mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET)
+
+    async def outcomes(from_bytes: bool) -> list[tuple[Any, ...]]:
+        base = free_udp_port_block(2)
+        swarm = Swarm(SwarmOptions(count=1, target_base_port=base, bind_base_port=base + 1))
+        await swarm.start(run_clock=False)
+        vehicle = swarm.vehicles[0]
+        seen = []
+        for case in cases:
+            frame, message = frame_of(*case)
+            if from_bytes:
+                vehicle.attitude_target_frame(frame)
+            else:
+                vehicle.handle(vehicle.links[0], message, ("127.0.0.1", base))
+            setpoint = vehicle.navigator.offboard
+            seen.append((setpoint.kind, setpoint.attitude.tolist(), setpoint.body_rates_flu.tolist(),
+                         setpoint.thrust, vehicle.counters.as_dict()) if setpoint is not None else
+                        (None, vehicle.counters.as_dict()))
+        await swarm.stop()
+        return seen
+
+    from_bytes, from_messages = asyncio.run(outcomes(True)), asyncio.run(outcomes(False))
+    assert from_bytes == from_messages
+    assert [seen[3] for seen in from_bytes[:5]] == [pytest.approx(t) for t in (0.55, 0.25, 0.4, 0.0, 0.0)]
+    assert from_bytes[2][0] != from_bytes[0][0], "body rates, not an attitude"
+    final = from_bytes[-1][-1]
+    assert final["other_system"] == 2 and final["invalid"] == 3 and final["setpoints"] == 5
