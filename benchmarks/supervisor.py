@@ -197,7 +197,7 @@ async def receive_cost_s(datagrams: int = 20000) -> float:
     receive it and the endpoint to check and hand over its frames as bytes."""
     endpoint = await MavlinkEndpoint.open(source_system=245, source_component=191, on_message=lambda m, a: None,
                                           local=("127.0.0.1", 0))
-    endpoint.take_raw(RAW_MESSAGE_IDS, lambda frames, message_ids, address: None)
+    endpoint.take_raw(RAW_MESSAGE_IDS, lambda frame, message_id, address: None)
     counters = endpoint.counters
     frames = _telemetry_frames(2, 20, np.random.default_rng(0))
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

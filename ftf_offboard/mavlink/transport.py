@@ -44,11 +44,9 @@ Address = tuple[str, int]
 MessageHandler = Callable[[Any, Address], None]
 FrameHandler = Callable[[bytes, bool], None]
 """Called with each raw frame and True for incoming, False for outgoing (for .tlog writers)."""
-RawHandler = Callable[[list[bytes], list[int], Address], None]
-"""Called instead of the message handler with checked unsigned frames, their message ids and the
-sender, for the ids the endpoint was given (:meth:`MavlinkEndpoint.take_raw`): a whole datagram's
-frames in one call when they are all of those ids. It reports a frame it cannot take with
-:meth:`MavlinkEndpoint.handler_failed` and goes on to the next."""
+RawHandler = Callable[[bytes, int, Address], None]
+"""Called instead of the message handler with a checked unsigned frame, its message id and the
+sender, for the ids the endpoint was given (:meth:`MavlinkEndpoint.take_raw`)."""
 
 SIGNING_EPOCH_UNIX_S = 1_420_070_400
 """MAVLink 2 signing timestamps count 10 µs units from 2015-01-01T00:00:00Z."""
@@ -300,16 +298,9 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
 
     def take_raw(self, message_ids: Collection[int], handler: RawHandler) -> None:
         """From now on hand unsigned frames of ``message_ids`` to ``handler`` as checked bytes
-        instead of building message objects (the supervisor's hot receive path): a datagram
-        whose frames are all of those ids in one call."""
+        instead of building message objects (the supervisor's hot receive path)."""
         self._raw_ids = frozenset(message_ids)
         self._on_raw = handler
-
-    def handler_failed(self, message_id: int, addr: Address, error: Exception) -> None:
-        """Count and log, in one line, a message a handler could not take (the link carries on)."""
-        self.counters.handler_errors += 1
-        log.warning("message %d from %s:%d: handler failed: %s: %s", message_id, addr[0], addr[1],
-                    type(error).__name__, error)
 
     def _deliver_unsigned(self, frames: list[bytes], addr: Address) -> bool:
         """Deliver a datagram's unsigned frames if every one is valid (False: none delivered)."""
@@ -317,25 +308,21 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         if None in ids:
             return False
         self.counters.messages_received += len(frames)
-        raw_ids, on_frame, on_raw = self._raw_ids, self._on_frame, self._on_raw
-        if on_raw is not None and on_frame is None and raw_ids.issuperset(ids):
-            self._deliver_raw(on_raw, frames, ids, addr)  # type: ignore[arg-type]
-        else:
-            for frame, message_id in zip(frames, ids):
-                if on_frame is not None:
-                    on_frame(frame, True)
-                if on_raw is not None and message_id in raw_ids:
-                    self._deliver_raw(on_raw, [frame], [message_id], addr)  # type: ignore[list-item]
-                else:
-                    self._deliver(decode_valid_unsigned(frame, message_id), addr)  # type: ignore[arg-type]
+        raw_ids, on_frame = self._raw_ids, self._on_frame
+        for frame, message_id in zip(frames, ids):
+            if on_frame is not None:
+                on_frame(frame, True)
+            if message_id in raw_ids:
+                try:
+                    self._on_raw(frame, message_id, addr)  # type: ignore[misc]
+                except Exception as error:  # noqa: BLE001
+                    self.counters.handler_errors += 1
+                    log.warning("message %d from %s:%d: handler failed: %s: %s", message_id, addr[0], addr[1],
+                                type(error).__name__, error)
+            else:
+                self._deliver(decode_valid_unsigned(frame, message_id), addr)  # type: ignore[arg-type]
         self._remember_peer(addr)
         return True
-
-    def _deliver_raw(self, on_raw: RawHandler, frames: list[bytes], ids: list[int], addr: Address) -> None:
-        try:
-            on_raw(frames, ids, addr)
-        except Exception as error:  # noqa: BLE001 - a handler that breaks its contract still never stops the link
-            self.handler_failed(ids[0], addr, error)
 
     def _deliver(self, message: Any, addr: Address) -> None:
         """Hand one message to the handler; a handler that raises is counted and logged in one

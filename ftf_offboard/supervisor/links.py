@@ -175,8 +175,8 @@ class Links:
         except UsageError as error:
             raise UsageError(f"vehicle {vehicle.name!r}: url {vehicle.url!r}: {error}") from None
         if self.raw_receive:
-            endpoint.take_raw(RAW_MESSAGE_IDS, lambda frames, message_ids, address: self._deliver_frames(
-                endpoint, endpoint_index, frames, message_ids, address))
+            endpoint.take_raw(RAW_MESSAGE_IDS, lambda frame, message_id, address: self._deliver_frame(
+                endpoint_index, frame, message_id, address))
         return endpoint
 
     def _deliver(self, endpoint_index: int, message: Any, address: Address) -> None:
@@ -200,36 +200,22 @@ class Links:
         assert self._state is not None
         self._state.handle(vehicle, message, component)
 
-    def _deliver_frames(self, endpoint: MavlinkEndpoint, endpoint_index: int, frames: list[bytes],
-                        message_ids: list[int], address: Address) -> None:
-        """:meth:`_deliver` for the checked unsigned frames of the streamed telemetry in one
-        datagram, from their bytes: one call and one ``.tlog`` timestamp for the datagram (its
-        frames arrived together), each frame routed on its own. A frame that cannot be taken is
-        counted on the endpoint and the rest are still delivered."""
-        state = self._state
-        assert state is not None
-        routes = self._routes
-        stamp = None
-        for frame, message_id in zip(frames, message_ids):
-            try:
-                component = frame[6]
-                autopilot_heartbeat = False
-                if message_id == _MSG_HEARTBEAT:
-                    payload = padded_payload(frame, _HEARTBEAT_TYPE_OFFSET + 2)
-                    autopilot_heartbeat = _is_autopilot(payload[_HEARTBEAT_TYPE_OFFSET],
-                                                        payload[_HEARTBEAT_TYPE_OFFSET + 1])
-                vehicle = self._accept(endpoint_index, frame[5], component, message_id, frame[4], address,
-                                       autopilot_heartbeat)
-                if vehicle is None:
-                    continue
-                tlog = routes[vehicle].tlog
-                if tlog is not None:
-                    if stamp is None:
-                        stamp = tlog_stamp()
-                    tlog.write(frame, stamp)
-                state.handle_frame(vehicle, frame, message_id, component)
-            except Exception as error:  # noqa: BLE001 - one bad frame never costs the datagram's others
-                endpoint.handler_failed(message_id, address, error)
+    def _deliver_frame(self, endpoint_index: int, frame: bytes, message_id: int, address: Address) -> None:
+        """:meth:`_deliver` for a checked unsigned frame of the streamed telemetry, from its bytes."""
+        component = frame[6]
+        autopilot_heartbeat = False
+        if message_id == _MSG_HEARTBEAT:
+            payload = padded_payload(frame, _HEARTBEAT_TYPE_OFFSET + 2)
+            autopilot_heartbeat = _is_autopilot(payload[_HEARTBEAT_TYPE_OFFSET], payload[_HEARTBEAT_TYPE_OFFSET + 1])
+        vehicle = self._accept(endpoint_index, frame[5], component, message_id, frame[4], address,
+                               autopilot_heartbeat)
+        if vehicle is None:
+            return
+        route = self._routes[vehicle]
+        if route.tlog is not None:
+            route.tlog.write(frame)
+        assert self._state is not None
+        self._state.handle_frame(vehicle, frame, message_id, component)
 
     def _accept(self, endpoint_index: int, system_id: int, component: int, message_id: int, sequence: int,
                 address: Address, autopilot_heartbeat: bool) -> int | None:
