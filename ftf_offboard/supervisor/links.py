@@ -274,15 +274,9 @@ class Links:
                               quaternions: Sequence[Sequence[float]], thrusts: Sequence[float]) -> None:
         """SET_ATTITUDE_TARGET to each of ``vehicles`` (one tick's setpoints, body rates ignored
         by the type mask): packed by one prepared packer (no layout look-up, no message object),
-        one timestamp for their ``.tlog`` records. Byte-identical to pymavlink (tested).
-
-        Vehicles behind one UDP address (one shared port, told apart by system id) get their frames
-        several to a datagram (:meth:`~ftf_offboard.mavlink.transport.MavlinkEndpoint.send_frames`),
-        as PX4 packs its own output: a 100-vehicle shared port takes 4 datagrams a tick, not 100.
-        A vehicle alone on its address gets one frame per datagram, as before."""
+        one timestamp for their ``.tlog`` records. Byte-identical to pymavlink (tested)."""
         time_ms = int(time_s * _SECONDS_TO_MS) & 0xFFFFFFFF
         stamp = tlog_stamp()
-        batches: dict[tuple[int, Address], tuple[MavlinkEndpoint, list[bytes]]] = {}
         for vehicle, type_mask, (w, x, y, z), thrust in zip(vehicles, type_masks, quaternions, thrusts):
             route = self._routes[vehicle]
             address = route.address
@@ -292,16 +286,11 @@ class Links:
             # SET_ATTITUDE_TARGET's payload in wire order: time, q[4], body rates, thrust, target
             # system and component, type mask.
             values = (time_ms, w, x, y, z, 0.0, 0.0, 0.0, thrust, route.system_id, route.component_id, type_mask)
-            if isinstance(endpoint, MavlinkEndpoint):
-                frame = endpoint.pack_fast(_ATTITUDE_TARGET_PACKER, values)
-                batches.setdefault((id(endpoint), address), (endpoint, []))[1].append(frame)
-            else:
-                frame = endpoint.pack_wire_values(MSG_SET_ATTITUDE_TARGET, values)
-                endpoint.send_frame(frame, address)
+            frame = (endpoint.pack_fast(_ATTITUDE_TARGET_PACKER, values) if isinstance(endpoint, MavlinkEndpoint)
+                     else endpoint.pack_wire_values(MSG_SET_ATTITUDE_TARGET, values))
+            endpoint.send_frame(frame, address)
             if route.tlog is not None:
                 route.tlog.write(frame, stamp)
-        for (_, address), (endpoint, frames) in batches.items():
-            endpoint.send_frames(frames, address)
 
     def send_heartbeat(self, vehicle: int) -> None:
         """HEARTBEAT to the vehicle as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER,

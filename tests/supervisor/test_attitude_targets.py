@@ -1,7 +1,6 @@
 """One tick's SET_ATTITUDE_TARGETs (``Links.send_attitude_targets``, the prepared packer) over
-real UDP: the same bytes pymavlink packs, one sequence per endpoint, the frames of vehicles behind
-one address in one datagram and a vehicle alone on its address in its own, each frame in its
-vehicle's ``.tlog``, and nothing for a vehicle not heard yet."""
+real UDP: the same bytes pymavlink packs, one sequence per endpoint, each frame in its vehicle's
+``.tlog``, and nothing for a vehicle not heard yet."""
 
 from __future__ import annotations
 
@@ -24,63 +23,54 @@ from ftf_offboard.supervisor.state import FleetState
 TYPE_MASK_IGNORE_RATES = 0b0000_0111
 
 
-async def _send_and_capture(tmp: Path) -> tuple[list[bytes], list[bytes], dict[str, bytes]]:
+async def _send_and_capture(tmp: Path) -> tuple[list[bytes], dict[str, bytes]]:
     port = free_udp_port_block(1)
     spec = parse_connection_url(f"udpin://127.0.0.1:{port}")
     vehicles = [VehicleConfig(name=f"v{s}", url=str(spec), connection=spec, system_id=s, component_id=1,
                               autopilot="px4", hover_thrust=0.5, min_thrust=0.12, max_thrust=1.0,
-                              actuator_limits=ActuatorLimits(), origin_enu_m=None) for s in (1, 2, 3, 4)]
+                              actuator_limits=ActuatorLimits(), origin_enu_m=None) for s in (1, 2, 3)]
     state = FleetState([Px4Autopilot() for _ in vehicles], WallClock(), None, [None] * len(vehicles))
     logs = RunLogs(tmp / "run", [v.name for v in vehicles])
     links = await Links.open(vehicles, state, logs.tlogs)
-    shared, alone = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    autopilot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    autopilot.bind(("127.0.0.1", 0))
+    autopilot.settimeout(3.0)
     try:
-        for sock in (shared, alone):
-            sock.bind(("127.0.0.1", 0))
-            sock.settimeout(3.0)
-        # Vehicles 1 and 2 share one address, 4 has its own, 3 is never heard (no address to send to).
-        for system, sock in ((1, shared), (2, shared), (4, alone)):
+        for system in (1, 2):  # vehicle 3 is never heard: it has no address to send to
             codec = mavlink.MAVLink(None, srcSystem=system, srcComponent=1)
-            sock.sendto(codec.heartbeat_encode(2, 12, 0, 0, 4).pack(codec), ("127.0.0.1", port))
+            autopilot.sendto(codec.heartbeat_encode(2, 12, 0, 0, 4).pack(codec), ("127.0.0.1", port))
         for _ in range(200):
-            if links.endpoints[0].counters.datagrams_received == 3:
+            if links.endpoints[0].counters.datagrams_received == 2:
                 break
             await asyncio.sleep(0.01)
         for time_s in (1.5, 1.52):
-            links.send_attitude_targets([0, 1, 2, 3], time_s, [TYPE_MASK_IGNORE_RATES] * 4,
-                                        [[1.0, 0.0, 0.0, 0.0], [0.5, 0.5, -0.5, 0.5], [0.0, 0.0, 0.0, 1.0],
-                                         [0.0, 1.0, 0.0, 0.0]],
-                                        [0.5, 0.125, 0.9, 0.25])
-        shared_datagrams = [shared.recv(1024) for _ in range(2)]
-        alone_datagrams = [alone.recv(1024) for _ in range(2)]
+            links.send_attitude_targets([0, 1, 2], time_s, [TYPE_MASK_IGNORE_RATES] * 3,
+                                        [[1.0, 0.0, 0.0, 0.0], [0.5, 0.5, -0.5, 0.5], [0.0, 0.0, 0.0, 1.0]],
+                                        [0.5, 0.125, 0.9])
+        received = [autopilot.recv(1024) for _ in range(4)]
     finally:
-        shared.close()
-        alone.close()
+        autopilot.close()
         links.close()
         logs.close()
-    return shared_datagrams, alone_datagrams, {name: (tmp / "run" / f"{name}.tlog").read_bytes()
-                                               for name in ("v1", "v2", "v3", "v4")}
+    return received, {name: (tmp / "run" / f"{name}.tlog").read_bytes() for name in ("v1", "v2", "v3")}
 
 
 def test_attitude_targets_are_pymavlinks_bytes_in_order_and_logged(tmp_path: Path) -> None:
-    shared_datagrams, alone_datagrams, tlogs = asyncio.run(_send_and_capture(tmp_path))
+    received, tlogs = asyncio.run(_send_and_capture(tmp_path))
     codec = mavlink.MAVLink(None, srcSystem=SUPERVISOR_SYSTEM_ID, srcComponent=SUPERVISOR_COMPONENT_ID)
-    expected: list[bytes] = []
+    expected = []
     for time_ms in (1500, 1520):
-        for system, quaternion, thrust in ((1, [1.0, 0.0, 0.0, 0.0], 0.5), (2, [0.5, 0.5, -0.5, 0.5], 0.125),
-                                           (4, [0.0, 1.0, 0.0, 0.0], 0.25)):
+        for system, quaternion, thrust in ((1, [1.0, 0.0, 0.0, 0.0], 0.5), (2, [0.5, 0.5, -0.5, 0.5], 0.125)):
             message = codec.set_attitude_target_encode(time_ms, system, 1, TYPE_MASK_IGNORE_RATES, quaternion,
                                                        0.0, 0.0, 0.0, thrust)
             codec.seq = len(expected)  # the endpoint's sequence advances with every frame it sends
             expected.append(bytes(message.pack(codec)))
-    assert shared_datagrams == [expected[0] + expected[1], expected[3] + expected[4]], "one datagram a tick"
-    assert alone_datagrams == [expected[2], expected[5]]
+    assert received == expected
     sent = {name: [(stamp, frame) for stamp, frame in _tlog_records(data) if frame[5] == SUPERVISOR_SYSTEM_ID]
             for name, data in tlogs.items()}
-    assert [frame for _, frame in sent["v1"]] == expected[0::3]
-    assert [frame for _, frame in sent["v2"]] == expected[1::3]
-    assert [frame for _, frame in sent["v4"]] == expected[2::3]
-    assert sent["v1"][0][0] == sent["v2"][0][0] == sent["v4"][0][0], "one stamp per tick"
+    assert [frame for _, frame in sent["v1"]] == expected[0::2]
+    assert [frame for _, frame in sent["v2"]] == expected[1::2]
+    assert sent["v1"][0][0] == sent["v2"][0][0] and sent["v1"][1][0] == sent["v2"][1][0], "one stamp per tick"
     assert sent["v3"] == []
 
 
