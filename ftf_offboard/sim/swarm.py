@@ -310,16 +310,10 @@ class Swarm:
         if self.options.signing_key is not None:
             endpoint.set_signing(self.options.signing_key, accept_unsigned_ids=UNSIGNED_ALLOWED_IDS)
 
-        def attitude_targets(frames: list[bytes], message_ids: list[int], addr: Address) -> None:
-            for frame in frames:
-                try:
-                    vehicle.attitude_target_frame(frame)
-                except Exception as error:  # noqa: BLE001 - one bad frame never costs the others
-                    endpoint.handler_failed(_MSG_SET_ATTITUDE_TARGET, addr, error)
-
         # The setpoint stream, every period of every vehicle, is read from its bytes (unsigned
         # links; a signed one, or a signing link later, takes the message path).
-        endpoint.take_raw((_MSG_SET_ATTITUDE_TARGET,), attitude_targets)
+        endpoint.take_raw((_MSG_SET_ATTITUDE_TARGET,),
+                          lambda frame, message_id, addr: vehicle.attitude_target_frame(frame))
         self._endpoints.append(endpoint)
         link = Link(endpoint, StreamSchedule(rates, self.clock.now_us), self.options.pack_datagrams)
         holder.append(link)
