@@ -322,11 +322,9 @@ class Vehicle:
         self.commander.select_mode(mode, self.offboard_signal())
 
     def _set_attitude_target(self, link: Link, message: Any, addr: Address) -> None:
-        # pymavlink's dialect here predates the thrust_body extension (see _SET_ATTITUDE_TARGET).
-        thrust_body = getattr(message, "thrust_body", (0.0, 0.0, 0.0))
         self._attitude_target(message.target_component, message.type_mask, *(float(value) for value in message.q),
                               float(message.body_roll_rate), float(message.body_pitch_rate),
-                              float(message.body_yaw_rate), float(message.thrust), float(thrust_body[2]))
+                              float(message.body_yaw_rate), float(message.thrust))
 
     def attitude_target_frame(self, frame: bytes) -> None:
         """:meth:`handle` of a checked unsigned SET_ATTITUDE_TARGET frame, read from its bytes
@@ -336,23 +334,22 @@ class Vehicle:
         if target_system != self.system_id:
             self.counters.other_system += 1
             return
-        self._attitude_target(target_component, mask, w, x, y, z, roll_rate, pitch_rate, yaw_rate, thrust, 0.0)
+        self._attitude_target(target_component, mask, w, x, y, z, roll_rate, pitch_rate, yaw_rate, thrust)
         if self.commander.messages:
             self._flush_statustext()
 
     def _attitude_target(self, target_component: int, mask: int, w: float, x: float, y: float, z: float,
-                         roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_field: float,
-                         thrust_body_z: float) -> None:
-        """SET_ATTITUDE_TARGET's fields (quaternion FRD → NED, body rates FRD, thrust, the thrust
-        vector's z) into an offboard setpoint, or counted as invalid."""
+                         roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_field: float) -> None:
+        """SET_ATTITUDE_TARGET's fields (quaternion FRD → NED, body rates FRD, thrust) into an
+        offboard setpoint, or counted as invalid. THRUST_BODY_SET gives zero thrust: the
+        thrust_body extension never reaches the vehicle (see :data:`_SET_ATTITUDE_TARGET`), and an
+        extension not sent is zero."""
         if target_component not in (0, COMPONENT_ID):
             self.counters.other_system += 1
             return
         use_attitude = not mask & _ATT_IGNORE_ATTITUDE
         use_rates = not mask & _ATT_IGNORE_ROLL_RATE and not mask & _ATT_IGNORE_PITCH_RATE
-        if mask & _ATT_THRUST_BODY_SET:
-            thrust = -thrust_body_z
-        elif mask & _ATT_IGNORE_THROTTLE:
+        if mask & (_ATT_THRUST_BODY_SET | _ATT_IGNORE_THROTTLE):
             thrust = 0.0
         else:
             thrust = thrust_field
