@@ -80,6 +80,11 @@ class LockstepGate:
     COM_OF_LOSS_T (the caller decides that, in simulated time). The gate waits for every
     streaming vehicle to deliver a new setpoint since the last advance; one that has not done so
     within ``timeout_s`` of wall time is dropped from the wait set until its next setpoint.
+
+    The gate also tells which setpoint must wake the waiting loop (:meth:`on_setpoint`'s
+    result): the one that completes the period, or one that changes the wait set. Waking the loop
+    on every setpoint made each of a 100-vehicle fleet's setpoints cost a pass over the fleet and
+    a new ``asyncio.wait_for``: 100 of them a period, ≈ 2 ms of a 14 ms lockstep period.
     """
 
     def __init__(self, count: int, timeout_s: float) -> None:
@@ -88,11 +93,29 @@ class LockstepGate:
         self._seen_at_advance = [0] * count
         self._dropped = [False] * count
         self._advanced_at_wall_s = 0.0
+        self._waited: set[int] = set()
+        self._awaited: set[int] = set()
 
-    def on_setpoint(self, vehicle: int) -> None:
-        """A setpoint for ``vehicle`` arrived: count it and take the vehicle back into the wait set."""
+    def on_setpoint(self, vehicle: int) -> bool:
+        """A setpoint for ``vehicle`` arrived: count it and take the vehicle back into the wait set.
+
+        Returns True when the loop waiting on the gate must look again: ``vehicle`` was the last
+        one :meth:`await_setpoints` named as missing, or it is not in the wait set it named (a
+        dropped vehicle back, or one that starts streaming). Before any wait is named, and after
+        each advance, every setpoint returns True."""
         self._received[vehicle] += 1
         self._dropped[vehicle] = False
+        if vehicle in self._awaited:
+            self._awaited.discard(vehicle)
+            return not self._awaited
+        return vehicle not in self._waited
+
+    def await_setpoints(self, waited_for: Iterable[int], missing: Iterable[int]) -> None:
+        """The loop is about to wait for ``missing`` (of the wait set ``waited_for``); from now
+        on :meth:`on_setpoint` returns True only for the setpoint that ends that wait, or for one
+        from outside ``waited_for``. Empty sets: wake on any setpoint."""
+        self._waited = set(waited_for)
+        self._awaited = set(missing)
 
     def waited_for(self, streaming: Iterable[int]) -> list[int]:
         """The streaming vehicles not dropped: the ones whose setpoints gate the clock."""
@@ -115,3 +138,4 @@ class LockstepGate:
         """A period was advanced at ``wall_s``: from now on, wait for setpoints newer than this."""
         self._seen_at_advance = list(self._received)
         self._advanced_at_wall_s = wall_s
+        self._waited, self._awaited = set(), set()

@@ -398,8 +398,8 @@ class Swarm:
     # -- the clock -------------------------------------------------------------------------------
 
     def _on_setpoint(self, vehicle: int) -> None:
-        self.gate.on_setpoint(vehicle)
-        self._setpoint_event.set()
+        if self.gate.on_setpoint(vehicle):
+            self._setpoint_event.set()
 
     def _snapshot(self) -> FleetSnapshot:
         now_us = self.clock.now_us
@@ -455,6 +455,7 @@ class Swarm:
                     if remaining_s <= 0:
                         gate.drop(missing)
                         continue
+                    gate.await_setpoints(waited_for, missing)
                     self._setpoint_event.clear()
                     try:
                         await asyncio.wait_for(self._setpoint_event.wait(), remaining_s)
@@ -473,6 +474,7 @@ class Swarm:
                 self._advance_period()
                 await asyncio.sleep(0)
                 continue
+            gate.await_setpoints((), ())
             self._setpoint_event.clear()
             wake_s = clock.wall_time_of(clock.now_us + period) - clock.wall_s()
             try:

@@ -140,6 +140,28 @@ def test_lockstep_gate_waits_for_each_streaming_vehicle_and_drops_the_silent() -
     assert gate.waited_for([0, 1]) == [0, 1]
 
 
+def test_lockstep_gate_wakes_its_loop_only_for_the_setpoint_that_ends_the_wait_or_changes_the_set() -> None:
+    """Vehicles 0–2 stream, 3 is dropped: the loop waits for 0 and 2 (1 already delivered). A
+    second setpoint from 1 and the first of 0 leave it asleep; 2's completes the period and
+    wakes it; the dropped vehicle's return wakes it too. After an advance, any setpoint wakes."""
+    gate = LockstepGate(4, timeout_s=0.25)
+    gate.mark_advanced(0.0)
+    assert gate.on_setpoint(1)  # no wait named yet
+    gate.drop([3])
+    waited = gate.waited_for([0, 1, 2, 3])
+    missing = gate.missing(waited)
+    assert waited == [0, 1, 2] and missing == [0, 2]
+    gate.await_setpoints(waited, missing)
+    assert not gate.on_setpoint(1)
+    assert not gate.on_setpoint(0)
+    assert gate.on_setpoint(2)
+    assert gate.missing(waited) == []
+    gate.await_setpoints(waited, [])
+    assert gate.on_setpoint(3) and gate.waited_for([0, 1, 2, 3]) == [0, 1, 2, 3]
+    gate.mark_advanced(0.02)
+    assert gate.on_setpoint(0)
+
+
 def test_ground_holds_a_vehicle_that_does_not_lift_and_releases_one_that_does() -> None:
     params = QuadrotorParams()
     dynamics = FleetDynamics([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]], params)
