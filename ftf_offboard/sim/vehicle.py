@@ -185,7 +185,7 @@ class Vehicle:
         for link, due in self.pop_due(now_us):
             link.send(telemetry_frames(self, self._snapshot(), due, link.endpoint))
 
-    def pop_due(self, now_us: int) -> list[tuple[Link, list[int]]]:
+    def pop_due(self, now_us: int) -> list[tuple[Link, tuple[int, ...]]]:
         """Send the STATUSTEXT lines queued; the links with periodic messages due by ``now_us``,
         each with those messages (ids, in sending order), which the caller must send."""
         if self.commander.messages:
