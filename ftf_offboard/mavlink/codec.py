@@ -173,8 +173,9 @@ def decode_unsigned(frame: bytes) -> Any | None:
 
 
 def decode_valid_unsigned(frame: bytes, message_id: int) -> Any:
-    """The message object of a frame :func:`valid_unsigned_id` accepted as ``message_id``."""
-    layout = _LAYOUTS[message_id]
+    """The message object of a frame checked as ``message_id`` (by :func:`valid_unsigned_id`,
+    or by :class:`~ftf_offboard.mavlink.frame_scan.FrameScanner`)."""
+    layout = _required_layout(message_id)
     payload_length = frame[1]
     checksum = frame[-2] | (frame[-1] << 8)
     payload = padded_payload(frame, layout.unpacker.size)

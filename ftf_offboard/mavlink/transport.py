@@ -34,9 +34,8 @@ from ftf_offboard.mavlink.codec import (
     message_from_wire_values,
     pack_unsigned,
     pack_wire_values,
-    split_unsigned,
-    valid_unsigned_id,
 )
+from ftf_offboard.mavlink.frame_scan import FrameScanner
 
 log = logging.getLogger(__name__)
 
@@ -187,6 +186,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self._on_frame = on_frame
         self._raw_ids: frozenset[int] = frozenset()
         self._on_raw: RawHandler | None = None
+        self._scanner = FrameScanner()
         self._transport: asyncio.DatagramTransport | None = None
         self._closed = asyncio.get_running_loop().create_future()
 
@@ -257,14 +257,15 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         """Parse one datagram on its own and deliver its valid messages.
 
         Without signing, the common cases (one valid unsigned frame, or several back to back)
-        take the fast codec; everything else goes through pymavlink's robust parser, which
-        classifies it.
+        take the fast codec, checked in one compiled pass (:mod:`~ftf_offboard.mavlink.frame_scan`);
+        everything else goes through pymavlink's robust parser, which classifies it.
         """
         counters = self.counters
         counters.datagrams_received += 1
         if not self._signing:
-            frames = split_unsigned(data)
-            if frames is not None and self._deliver_unsigned(frames, addr):
+            scanned = self._scanner.scan(data)
+            if scanned is not None:
+                self._deliver_unsigned(*scanned, addr)
                 return
         codec = self.codec
         codec.buf = bytearray()
@@ -302,11 +303,8 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self._raw_ids = frozenset(message_ids)
         self._on_raw = handler
 
-    def _deliver_unsigned(self, frames: list[bytes], addr: Address) -> bool:
-        """Deliver a datagram's unsigned frames if every one is valid (False: none delivered)."""
-        ids = [valid_unsigned_id(frame) for frame in frames]
-        if None in ids:
-            return False
+    def _deliver_unsigned(self, frames: list[bytes], ids: list[int], addr: Address) -> None:
+        """Deliver a datagram's checked unsigned frames (their message ids ``ids``)."""
         self.counters.messages_received += len(frames)
         raw_ids, on_frame = self._raw_ids, self._on_frame
         for frame, message_id in zip(frames, ids):
@@ -320,9 +318,8 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
                     log.warning("message %d from %s:%d: handler failed: %s: %s", message_id, addr[0], addr[1],
                                 type(error).__name__, error)
             else:
-                self._deliver(decode_valid_unsigned(frame, message_id), addr)  # type: ignore[arg-type]
+                self._deliver(decode_valid_unsigned(frame, message_id), addr)
         self._remember_peer(addr)
-        return True
 
     def _deliver(self, message: Any, addr: Address) -> None:
         """Hand one message to the handler; a handler that raises is counted and logged in one
