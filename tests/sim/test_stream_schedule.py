@@ -10,7 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from ftf_offboard.sim.streams import MAX_INTERVAL_US, MIN_INTERVAL_US, ONBOARD_RATES_HZ, StreamSchedule
+from ftf_offboard.sim.streams import (
+    MAX_INTERVAL_US,
+    MIN_INTERVAL_US,
+    ONBOARD_RATES_HZ,
+    StreamSchedule,
+)
 
 
 class _PerMessageSchedule:
