@@ -7,8 +7,12 @@
   second of PX4-rate telemetry per vehicle.
 - **Growth**: 10 vehicles fly (armed, taken off, holding) for 10 minutes of simulated time in
   lockstep periods back to back (``Swarm.advance``: every telemetry message of the flight is
-  built and sent); the heap is sampled every simulated minute. A leak shows as a heap that
-  climbs minute after minute; a steady heap is flat after the first minute.
+  built and sent); the heap is sampled every simulated minute, after a full garbage
+  collection, which also empties CPython's free lists of small objects (a free list of
+  up to 2 000 tuples per size is memory kept for reuse, not growth: without the collection the
+  simulator's heap read 445 KiB after the first minute and 908 KiB from the sixth on, and 32 KiB
+  with it). A leak shows as a heap that climbs minute after minute; a steady heap is flat after
+  the first minute.
 
 The baseline, measured in the same process, is the heap of one pymavlink ATTITUDE message
 object (bytes), so the per-vehicle figures are also printed in those units.
@@ -18,6 +22,7 @@ Run: ``PYTHONPATH=. python3 benchmarks/memory.py``.
 from __future__ import annotations
 
 import asyncio
+import gc
 import os
 import shutil
 import socket
@@ -77,6 +82,7 @@ async def sim_heap(count: int) -> int:
     tracemalloc.start()
     before = tracemalloc.get_traced_memory()[0]
     swarm = await _swarm(count, fly=True)
+    gc.collect()
     held = tracemalloc.get_traced_memory()[0] - before
     tracemalloc.stop()
     await swarm.stop()
@@ -111,6 +117,7 @@ async def supervisor_heap(count: int) -> int:
             sender.sendto(b"".join(bytes(f.pack(codec)) for f in frames), ("127.0.0.1", port))
         await asyncio.sleep(0.01)
     await asyncio.sleep(0.1)
+    gc.collect()
     held = tracemalloc.get_traced_memory()[0] - before
     tracemalloc.stop()
     links.close()
@@ -160,6 +167,7 @@ async def supervisor_growth() -> list[int]:
                     + packers[2].pack((time_ms, 473977420, 85455940, 489000, 1000, 0, 0, 0, 0), (sequence + 2) % 256,
                                       i + 1, 1), source)
             logs.csv.write_tick(tick / 50, "formation", identities, np.zeros((count, 31)), statuses)
+        gc.collect()
         samples.append(tracemalloc.get_traced_memory()[0])
     tracemalloc.stop()
     links.close()
@@ -175,6 +183,7 @@ async def growth() -> list[int]:
     samples = []
     for _ in range(GROWTH_MINUTES):
         swarm.advance(60.0)
+        gc.collect()
         samples.append(tracemalloc.get_traced_memory()[0])
     tracemalloc.stop()
     assert (swarm.true_positions_enu()[:, 2] > 0.5).all(), "the fleet kept flying"
