@@ -16,20 +16,11 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from benchmarks.sim import baseline_pack_us
 from ftf_offboard.sim.streams import ONBOARD_RATES_HZ, StreamSchedule
 
 PERIOD_US = 20_000
 """The lockstep period at the supervisor's 50 Hz, µs."""
-
-
-def baseline_pack_s(repeats: int = 20000) -> float:
-    """Seconds to pack one ATTITUDE message with pymavlink (the baseline unit)."""
-    codec = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    message = codec.attitude_encode(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        message.pack(codec, force_mavlink1=False)
-    return (time.perf_counter() - start) / repeats
 
 
 def poll_fleet_s(links: int, periods: int) -> tuple[float, float]:
@@ -53,7 +44,7 @@ def main() -> None:
     parser.add_argument("--periods", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    baseline = baseline_pack_s()
+    baseline = baseline_pack_us() * 1e-6
     best, due = min(poll_fleet_s(args.links, args.periods) for _ in range(args.repeats))
     print(f"baseline: pymavlink pack of one ATTITUDE = {baseline * 1e6:.2f} µs")
     print(f"{'links':>6} {'messages due per link':>22} {'µs per period':>14} {'µs per link':>12} {'period × baseline':>18}")
