@@ -80,11 +80,20 @@ def _scan(data: np.ndarray, crc_extra: np.ndarray, payload_bytes: np.ndarray, ro
     return count
 
 
+def load_kernel() -> None:
+    """Compile the kernel now, or load it from numba's on-disk cache (``__pycache__``): the
+    first call does, and a receive path must not stall on its first datagram. A first compile
+    took seconds on a fresh checkout, long enough for a vehicle's first samples to wait in its
+    socket and its clock offset to be fixed 1.2 s late (the demo lost a vehicle that way)."""
+    _scan(np.frombuffer(b"", np.uint8), _CRC_EXTRA, _PAYLOAD_BYTES, np.zeros((1, 2), np.int64))
+
+
 class FrameScanner:
     """Checks and cuts datagrams (:meth:`scan`); one per receiving endpoint (it reuses its
     output buffer, so it is not for use from several threads)."""
 
     def __init__(self) -> None:
+        load_kernel()
         self._rows = np.zeros((_ROWS, 2), np.int64)
 
     def scan(self, datagram: bytes) -> tuple[list[bytes], list[int]] | None:

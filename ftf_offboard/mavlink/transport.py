@@ -35,7 +35,7 @@ from ftf_offboard.mavlink.codec import (
     pack_unsigned,
     pack_wire_values,
 )
-from ftf_offboard.mavlink.frame_scan import FrameScanner
+from ftf_offboard.mavlink.frame_scan import FrameScanner, load_kernel
 
 log = logging.getLogger(__name__)
 
@@ -206,6 +206,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
 
         Raises :class:`~ftf_offboard.errors.UsageError` naming the address when it cannot bind.
         """
+        load_kernel()  # before the socket exists, so that no datagram waits for a compile
         loop = asyncio.get_running_loop()
         bind = local if local is not None else ("0.0.0.0", 0)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

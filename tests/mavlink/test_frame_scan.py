@@ -4,6 +4,9 @@
 from __future__ import annotations
 
 import struct
+import subprocess
+import sys
+from pathlib import Path
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -72,3 +75,26 @@ def test_scan_cuts_a_datagram_of_pymavlink_frames_longer_than_its_buffer() -> No
     assert scanner.scan(b"".join(frames)) == (frames, [mavlink.MAVLINK_MSG_ID_HEARTBEAT] * 40)
     assert scanner.scan(frames[0]) == ([frames[0]], [mavlink.MAVLINK_MSG_ID_HEARTBEAT])
     assert scanner.scan(b"") is None
+
+
+def test_an_opened_endpoint_has_the_kernel_ready_before_its_first_datagram() -> None:
+    """In a fresh process, opening an endpoint compiles (or loads) the scan kernel, so the first
+    datagram never waits for numba: a compile there once delayed a vehicle's first samples by
+    1.2 s."""
+    script = (
+        "import asyncio\n"
+        "from ftf_offboard.mavlink import frame_scan\n"
+        "from ftf_offboard.mavlink.transport import MavlinkEndpoint\n"
+        "async def main():\n"
+        "    assert not frame_scan._scan.signatures\n"
+        "    endpoint = await MavlinkEndpoint.open(source_system=1, source_component=1,\n"
+        "                                          on_message=lambda message, address: None,\n"
+        "                                          local=('127.0.0.1', 0))\n"
+        "    print(len(frame_scan._scan.signatures))\n"
+        "    endpoint.close()\n"
+        "asyncio.run(main())\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                            cwd=Path(__file__).resolve().parents[2], check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip() == "1"
