@@ -2,7 +2,7 @@
 
 Both receive paths (the supervisor's and the simulator's) take a datagram made only of whole
 unsigned MAVLink 2 frames of known messages, each with a valid checksum, straight from its bytes;
-anything else goes to pymavlink's parser, which classifies it. :func:`scan_unsigned` answers
+anything else goes to pymavlink's parser, which classifies it. :meth:`FrameScanner.scan` answers
 that question and cuts the frames for the whole datagram at once: the header checks, the
 length against the message's, and the X.25 checksum with the message's CRC_EXTRA run in a numba
 kernel over the datagram's bytes. It gives exactly what

@@ -84,7 +84,8 @@ class LockstepGate:
     The gate also tells which setpoint must wake the waiting loop (:meth:`on_setpoint`'s
     result): the one that completes the period, or one that changes the wait set. Waking the loop
     on every setpoint made each of a 100-vehicle fleet's setpoints cost a pass over the fleet and
-    a new ``asyncio.wait_for``: 100 of them a period, ≈ 2 ms of a 14 ms lockstep period.
+    a new ``asyncio.wait_for`` (measured in the grid: the event loop's share of a received
+    setpoint fell from 8.1–8.8 to 4.1–6.4 µs).
     """
 
     def __init__(self, count: int, timeout_s: float) -> None:

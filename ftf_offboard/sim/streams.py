@@ -74,8 +74,9 @@ class StreamSchedule:
     between two due times of its interval forms a group of its own until its first due time,
     after which it joins the others. :meth:`pop_due` returns the messages in the order of their
     due times, ids ascending among equal times. The fleet's high-rate streams all run at the
-    control rate, so a lockstep period usually pops one group: on the 100-vehicle grid the
-    simulator spent ≈ 0.9 ms a period here when each message was its own heap entry.
+    control rate, so a lockstep period usually pops one group: for 100 links, 0.6× the cost of
+    one heap entry per message (the two timed in one process, interleaved, 2026-12-25;
+    ``benchmarks/stream_schedule.py`` reports the cost).
     """
 
     def __init__(self, default_rates_hz: Mapping[int, float], now_us: int) -> None:

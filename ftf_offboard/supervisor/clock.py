@@ -222,7 +222,8 @@ class VehicleClock:
         Only the first arrival (it shortens the deadline to the grace) and the one that
         completes the wait wake it; :meth:`observe` notes when each arrives, and a timeout reads
         the grace from the latest. Waking on each of a 100-vehicle fleet's arrivals cost a new
-        ``asyncio.wait_for`` each, ≈ 2 ms of a 14 ms lockstep period.
+        ``asyncio.wait_for`` each (measured in the grid: the event loop's share of a datagram
+        fell from 4.4–4.7 to 3.6–3.9 µs).
         """
         participants = [v for v in participants if not self._lagging[v]]
         self._pending = {v for v in participants if self._latest[v] < target_s - _TIME_TOLERANCE_S}
