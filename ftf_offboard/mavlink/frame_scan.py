@@ -14,6 +14,8 @@ kernel over the datagram's bytes. It gives exactly what
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 from numba import njit
 from pymavlink.dialects.v20 import common as mavlink2
@@ -80,9 +82,10 @@ def _scan(data: np.ndarray, crc_extra: np.ndarray, payload_bytes: np.ndarray, ro
     return count
 
 
+@cache
 def load_kernel() -> None:
-    """Compile the kernel now, or load it from numba's on-disk cache (``__pycache__``): the
-    first call does, and a receive path must not stall on its first datagram. A first compile
+    """Compile the kernel now, or load it from numba's on-disk cache (``__pycache__``), once per
+    process: the first call does, and a receive path must not stall on its first datagram. A first compile
     took seconds on a fresh checkout, long enough for a vehicle's first samples to wait in its
     socket and its clock offset to be fixed 1.2 s late (the demo lost a vehicle that way)."""
     _scan(np.frombuffer(b"", np.uint8), _CRC_EXTRA, _PAYLOAD_BYTES, np.zeros((1, 2), np.int64))
