@@ -1,6 +1,6 @@
 """The real-PX4 formation and the built-in vehicle's prediction of it, side by side.
 
-    PYTHONPATH=. python3 benchmarks/real_px4_formation.py [--out DIR]
+    PYTHONPATH=. python3 benchmarks/real_px4_formation.py [--out DIR] [--real-flights N]
 
 Flies ``sitl/px4_sitl_3.toml`` with ``ftf-offboard fly`` on the wall clock against three real
 PX4 v1.16 SIH instances (``../shared/px4-sitl/px4-sih``, homes 3 m apart, real time; skipped
@@ -8,6 +8,10 @@ with a note when absent), then the same config from the same homes on the built-
 lockstep (``--inner-loop px4`` with and without ``--estimator-error sih``, and ``--inner-loop
 paper``), and prints the formation figures of each (:mod:`ftf_offboard.run_metrics`) and the
 ratios against real PX4. The tests (``tests/test_real_px4.py``) fly the same functions.
+
+With ``--real-flights N`` real PX4 is flown N times (a fresh fleet each) and the spread of
+its figures is printed too: EKF2's own wander sets the steady error's floor, so one flight's
+largest error over 10 s is one draw of it (docs/inner-loop.md, "Results on real PX4").
 """
 
 from __future__ import annotations
@@ -101,6 +105,28 @@ def fly_builtin(run_dir: Path, work_dir: Path, inner_loop: str = "px4", estimato
         sim.wait(timeout=10)
 
 
+def fly_real(run_dir: Path) -> FormationFigures:
+    """:data:`CONFIG` flown once on a fresh real PX4 fleet (started and stopped here); its figures."""
+    fleet = start_px4_fleet(run_dir / "px4")
+    try:
+        child = fly(run_dir / "real")
+        child.communicate(timeout=300)
+    finally:
+        stop_px4_fleet(fleet)
+    return formation_figures(formation_series(run_dir / "real"))
+
+
+def spread(flights: list[FormationFigures], issue_bound_m: float = 0.10) -> str:
+    """One line: the range of the residual and of the last 10 s maximum over ``flights``, and how
+    many of them held max‖e_i‖ below ``issue_bound_m`` (issue 11's 0.10 m) over their last 10 s."""
+    residuals = [f.residual_m for f in flights]
+    maxima = [f.last10_max_m for f in flights]
+    below = sum(m < issue_bound_m for m in maxima)
+    return (f"real PX4, {len(flights)} flights: residual {min(residuals):.3f}–{max(residuals):.3f} m, "
+            f"max last 10 s {min(maxima):.3f}–{max(maxima):.3f} m (mean {sum(maxima) / len(maxima):.3f} m), "
+            f"below {issue_bound_m:g} m in {below} of {len(flights)}")
+
+
 def _row(name: str, figures: FormationFigures, real: FormationFigures | None) -> str:
     def ratio(value: float | None, reference: float | None) -> str:
         return "" if value is None or reference in (None, 0.0) else f" ({value / reference:.2f}×)"
@@ -114,18 +140,18 @@ def _row(name: str, figures: FormationFigures, real: FormationFigures | None) ->
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help="keep the run directories here")
+    parser.add_argument("--real-flights", type=int, default=1, metavar="N",
+                        help="fly real PX4 N times and print the spread (default 1)")
     args = parser.parse_args()
+    if args.real_flights < 1:
+        parser.error("--real-flights: must be at least 1")
     work = args.out or Path(tempfile.mkdtemp(prefix="ftf-formation-bench-"))
     work.mkdir(parents=True, exist_ok=True)
     results: dict[str, FormationFigures] = {}
+    real_flights: list[FormationFigures] = []
     if PX4_SIH.exists():
-        fleet = start_px4_fleet(work / "px4")
-        try:
-            child = fly(work / "real")
-            child.wait(timeout=300)
-        finally:
-            stop_px4_fleet(fleet)
-        results["real PX4 v1.16 SIH"] = formation_figures(formation_series(work / "real"))
+        real_flights = [fly_real(work / f"real-{k}") for k in range(args.real_flights)]
+        results["real PX4 v1.16 SIH"] = real_flights[0]
     else:
         print(f"real PX4 not present ({PX4_SIH}): built-in vehicle only")
     for inner_loop, estimator_error in (("px4", "sih"), ("px4", "none"), ("paper", "none")):
@@ -136,6 +162,8 @@ def main() -> int:
     print(f"{'sitl/px4_sitl_3.toml':<28} {'first < 0.5 m':>18} {'residual (30 s)':<17} {'max last 10 s':<17} tilt")
     for name, figures in results.items():
         print(_row(name, figures, real))
+    if len(real_flights) > 1:
+        print(spread(real_flights))
     print(f"runs in {work}")
     return 0
 
