@@ -11,7 +11,8 @@ ratios against real PX4. The tests (``tests/test_real_px4.py``) fly the same fun
 
 With ``--real-flights N`` real PX4 is flown N times (a fresh fleet each) and the spread of
 its figures is printed too: EKF2's own wander sets the steady error's floor, so one flight's
-largest error over 10 s is one draw of it (docs/inner-loop.md, "Results on real PX4").
+largest error over 10 s is one draw of it (docs/inner-loop.md, "One flight is one draw of
+EKF2's wander").
 """
 
 from __future__ import annotations
@@ -110,7 +111,12 @@ def fly_real(run_dir: Path) -> FormationFigures:
     fleet = start_px4_fleet(run_dir / "px4")
     try:
         child = fly(run_dir / "real")
-        child.communicate(timeout=300)
+        try:
+            child.communicate(timeout=300)
+        finally:
+            if child.poll() is None:
+                os.killpg(child.pid, signal.SIGKILL)
+                child.wait()
     finally:
         stop_px4_fleet(fleet)
     return formation_figures(formation_series(run_dir / "real"))
