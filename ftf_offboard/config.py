@@ -644,6 +644,8 @@ def _graph(table: Table, names: tuple[str, ...]) -> Graph:
     index = {name: k for k, name in enumerate(names)}
     if "edges" in table and "topology" in table:
         raise table.error("topology", "give either edges or topology, not both")
+    if "weight" in table and "topology" not in table:
+        raise table.error("weight", "weight is the a_ij of a topology's edges: with edges, give each edge its own")
     if "topology" in table:
         edges = _topology_edges(table, len(names))
     else:
@@ -664,13 +666,15 @@ def _graph(table: Table, names: tuple[str, ...]) -> Graph:
 
 
 def _topology_edges(table: Table, count: int) -> list[tuple[int, int, float]]:
-    """Unit-weight edges of a named topology over the vehicles in file order (a ring of 2 is a path)."""
+    """The edges of a named topology over the vehicles in file order (a ring of 2 is a path),
+    every one of weight a_ij = ``weight`` (default 1)."""
     topology = table.string("topology", choices=TOPOLOGIES)
+    weight = table.number("weight", default=1.0, within=Range(0.0, MAX_GAIN, low_open=True))
     if topology == "complete":
-        return [(i, j, 1.0) for i in range(count) for j in range(i + 1, count)]
+        return [(i, j, weight) for i in range(count) for j in range(i + 1, count)]
     if topology == "ring" and count > 2:
-        return [(k, (k + 1) % count, 1.0) for k in range(count)]
-    return [(k, k + 1, 1.0) for k in range(count - 1)]
+        return [(k, (k + 1) % count, weight) for k in range(count)]
+    return [(k, k + 1, weight) for k in range(count - 1)]
 
 
 def _edge_list(table: Table, index: dict[str, int]) -> list[tuple[int, int, float]]:

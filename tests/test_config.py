@@ -126,6 +126,26 @@ def test_explicit_offsets_and_topology(tmp_path: Path, ports: dict[str, int]) ->
     assert config.graph.edges_i.size == 3
 
 
+def test_a_topology_weight_is_every_edges_a_ij(tmp_path: Path, ports: dict[str, int]) -> None:
+    """``weight`` with a topology: each of a ring's edges has a_ij = 0.5, so L + B = 0.5 L_ring + B."""
+    text = base_text(ports).replace('edges = [["a", "b"], ["b", "c", 2.0]]', 'topology = "ring"\nweight = 0.5')
+    graph = load_config(write(tmp_path, text)).graph
+    np.testing.assert_allclose(graph.weights, [0.5, 0.5, 0.5])
+    unit = load_config(write(tmp_path, text.replace("weight = 0.5\n", ""), "unit.toml")).graph
+    np.testing.assert_allclose(graph.weights, 0.5 * unit.weights)
+
+
+@pytest.mark.parametrize(("graph", "message"), [
+    ('topology = "ring"\nweight = 0.0', "formation.graph.weight"),
+    ('topology = "ring"\nweight = "half"', "formation.graph.weight"),
+    ('edges = [["a", "b"], ["b", "c"]]\nweight = 0.5', "with edges, give each edge its own"),
+])
+def test_a_bad_topology_weight_is_named(tmp_path: Path, ports: dict[str, int], graph: str, message: str) -> None:
+    text = base_text(ports).replace('edges = [["a", "b"], ["b", "c", 2.0]]', graph)
+    with pytest.raises(UsageError, match=message):
+        load_config(write(tmp_path, text))
+
+
 def test_shared_origin_and_waypoints(tmp_path: Path, ports: dict[str, int]) -> None:
     text = base_text(ports).replace(
         'kind = "circle"\ncenter = [0.0, 0.0, 5.0]\nradius_m = 5.0\nangular_rate_rad_s = -0.2\nphase_deg = 90.0\n',

@@ -32,7 +32,7 @@ def test_every_key_of_the_schema_is_documented() -> None:
     schema_keys = {
         "takeoff_altitude_m", "duration_s", "log_dir", "lat_deg", "lon_deg", "alt_m", "name", "url", "system_id",
         "component_id", "autopilot", "hover_thrust", "min_thrust", "max_thrust", "max_tilt_deg", "origin_enu_m",
-        "shape", "radius_m", "spacing_m", "first_vertex_bearing_deg", "rows_heading_deg", "heading_deg", "columns", "edges", "topology", "pins",
+        "shape", "radius_m", "spacing_m", "first_vertex_bearing_deg", "rows_heading_deg", "heading_deg", "columns", "edges", "topology", "weight", "pins",
         "scheme", "rate_hz", "kp", "kd", "alpha1", "alpha1_prime", "max_accel_mps2", "min_vertical_accel_mps2",
         "policy", "geofence_min_m", "geofence_max_m", "min_altitude_m", "max_speed_mps", "telemetry_timeout_s",
         "on_disconnect", "broker", "fleet", "prefix", "password_env", "password_file", "ca_file", "cert_file",
