@@ -66,6 +66,9 @@ def test_sigint_mid_flight_lands_every_vehicle_and_leaves_complete_readable_logs
     garbage = summary["links"]["connections"][1]
     assert garbage["bad_crc"] >= 20 and garbage["malformed"] + garbage["unknown_message_id"] >= 1
     assert summary["links"]["unrouted"] >= 1
+    stranger = [s for s in summary["links"]["unrouted_sources"] if s["system_id"] == 77]
+    assert [(s["connection"], s["component_id"], s["first_message_id"], s["first_from"].startswith("127.0.0.1:"))
+            for s in stranger] == [(1, 1, 0, True)], summary["links"]["unrouted_sources"]
     for name, vehicle in summary["vehicles"].items():
         assert vehicle["role"] == "landed" and vehicle["reason"] == "disarmed", (name, vehicle)
     with (run_dir / "controller.csv").open(newline="") as handle:

@@ -8,7 +8,8 @@ socket per *connection*, not per vehicle, is also what scales: DESIGN.md measure
 per vehicle starving a 100 Hz tick beyond ~100 vehicles, and one shared socket not.
 
 Every frame to or from a vehicle is appended to that vehicle's ``.tlog``. Frames from system
-ids no vehicle has are counted (``unrouted``) and dropped.
+ids no vehicle has are counted (``unrouted``, and per connection and system id where they came
+from: ``unrouted_sources``) and dropped.
 
 A vehicle's address is fixed once: a serial device's or a TCP connection's own, or for UDP the source of its first
 HEARTBEAT from its autopilot component (a ``udpout`` remote is where we send from the start).
@@ -114,6 +115,9 @@ class Links:
         self._by_endpoint_sysid: dict[tuple[int, int], int] = {}
         self.endpoints: list[Endpoint] = []
         self.unrouted = 0
+        self._unrouted_sources: dict[tuple[int, int], dict[str, Any]] = {}
+        """Per (connection, system id) no vehicle has: its frames and the first one's ids and
+        sender (at most 256 per connection, so a flood of forged ids cannot grow it further)."""
         self._state: FleetState | None = None
         self._names: list[str] = []
 
@@ -224,6 +228,12 @@ class Links:
         vehicle = self._by_endpoint_sysid.get((endpoint_index, system_id))
         if vehicle is None:
             self.unrouted += 1
+            source = self._unrouted_sources.get((endpoint_index, system_id))
+            if source is None:
+                self._unrouted_sources[(endpoint_index, system_id)] = source = {
+                    "connection": endpoint_index, "system_id": system_id, "component_id": component,
+                    "first_message_id": message_id, "first_from": f"{address[0]}:{address[1]}", "frames": 0}
+            source["frames"] += 1
             return None
         route = self._routes[vehicle]
         if route.source is not None and address != route.source:
@@ -362,8 +372,10 @@ class Links:
 
     def counters(self) -> dict[str, Any]:
         """Per connection what was received, rejected (bad CRC, signature, unknown id,
-        malformed) and sent, and the frames from system ids no vehicle has."""
+        malformed) and sent, and the frames from system ids no vehicle has (with where each such
+        system id came from, first: ``unrouted_sources``)."""
         return {"unrouted": self.unrouted,
+                "unrouted_sources": list(self._unrouted_sources.values()),
                 "spoofed": {self._names[i]: r.spoofed for i, r in enumerate(self._routes)},
                 "before_heartbeat": {self._names[i]: r.before_heartbeat for i, r in enumerate(self._routes)},
                 "signed_unverified": {self._names[i]: r.signed_unverified for i, r in enumerate(self._routes)},
