@@ -39,25 +39,33 @@ CONFIG = REPO_ROOT / "sitl" / "px4_sitl_3.toml"
 HOMES_ENU = "0,0,0;3,0,0;6,0,0"
 """The built-in vehicles' start points: PX4 SIH instance i's home is i·3 m East of PX4's home."""
 BOOT_TIMEOUT_S = 40.0
+"""How long a fleet at real time may take to boot, wall s (longer in proportion at a lower speed)."""
 
 
-def start_px4_fleet(directory: Path, count: int = 3, spacing_m: float = 3.0) -> Path:
-    """Start ``count`` real PX4 SIH instances (0..count−1), wait for "Ready for takeoff"; returns
-    the run directory to pass to :func:`stop_px4_fleet`. Raises RuntimeError on failure (after
-    stopping what was started)."""
-    started = subprocess.run([str(PX4_SIH), "start", str(count), "--spacing", f"{spacing_m:g}", "--dir", str(directory)],
-                             capture_output=True, text=True, timeout=60, check=False)
+def start_px4_fleet(directory: Path, count: int = 3, spacing_m: float | None = 3.0, speed: float = 1.0,
+                    environment: dict[str, str] | None = None) -> Path:
+    """Start ``count`` real PX4 SIH instances (0..count−1), ``speed`` times real time, and wait
+    for "Ready for takeoff"; returns the run directory to pass to :func:`stop_px4_fleet`.
+    Instance i's home is i·``spacing_m`` East of PX4's default home, or with ``spacing_m`` None
+    what ``environment`` says (PX4's own PX4_HOME_LAT, PX4_HOME_LON, PX4_HOME_ALT; the launcher
+    passes its environment on). Raises RuntimeError on failure (after stopping what was started)."""
+    homes = [] if spacing_m is None else ["--spacing", f"{spacing_m:g}"]
+    pace = [] if speed == 1.0 else ["--speed", f"{speed:g}"]
+    started = subprocess.run([str(PX4_SIH), "start", str(count), *homes, *pace, "--dir", str(directory)],
+                             capture_output=True, text=True, timeout=60, check=False,
+                             env={**os.environ, **(environment or {})})
     if started.returncode != 0:
         raise RuntimeError(f"px4-sih start: {started.stderr.strip()}")
     fleet = Path(started.stdout.strip().splitlines()[-1])
-    deadline = time.monotonic() + BOOT_TIMEOUT_S
+    timeout_s = BOOT_TIMEOUT_S / speed
+    deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         logs = [(fleet / f"i{k}" / "out.log").read_text(errors="replace") for k in range(count)]
         if all("Ready for takeoff" in log for log in logs):
             return fleet
         time.sleep(0.5)
     stop_px4_fleet(fleet)
-    raise RuntimeError(f"PX4 SITL did not report 'Ready for takeoff' within {BOOT_TIMEOUT_S:g} s")
+    raise RuntimeError(f"PX4 SITL did not report 'Ready for takeoff' within {timeout_s:g} s")
 
 
 def stop_px4_fleet(fleet: Path) -> None:

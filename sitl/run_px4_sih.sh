@@ -8,6 +8,8 @@
 # Instance i runs as `PX4_SIM_MODEL=sihsim_quadx build/px4_sitl_default/bin/px4 -i i` in its own
 # working directory, MAV_SYS_ID i+1, sending its offboard link to 127.0.0.1:14540+i. Only the
 # processes this script started are stopped when it exits (never `pkill px4`).
+# PX4_SIM_SPEED_FACTOR=K (PX4's own variable, passed on to every instance) runs SIH K times real
+# time and flies on the vehicles' clock (`--clock vehicle`): 0.5 where the cores are few.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 count="${1:-3}"
@@ -17,6 +19,9 @@ px4_dir="${PX4_DIR:?set PX4_DIR to your PX4-Autopilot checkout}"
 build="$px4_dir/build/px4_sitl_default"
 [ -x "$build/bin/px4" ] || { echo "run_px4_sih.sh: $build/bin/px4 missing: run 'make px4_sitl' in $px4_dir" >&2; exit 2; }
 
+speed="${PX4_SIM_SPEED_FACTOR:-1}"
+awk -v k="$speed" 'BEGIN { exit !(k ~ /^[0-9]*\.?[0-9]+$/ && k > 0) }' \
+  || { echo "run_px4_sih.sh: PX4_SIM_SPEED_FACTOR must be a positive number, got '$speed'" >&2; exit 2; }
 ftf-offboard check "$config" >/dev/null
 work="$(mktemp -d -t ftf-px4.XXXXXX)"
 pids=()
@@ -30,5 +35,10 @@ for ((i = 0; i < count; i++)); do
   pids+=("$!")
 done
 echo "run_px4_sih.sh: $count instances booting, logs in $work/i*/out.log" >&2
-sleep 10                            # boot, EKF origin and GPS fix
-ftf-offboard fly "$config"
+if [ "$speed" = 1 ]; then
+  sleep 10                          # boot, EKF origin and GPS fix
+  ftf-offboard fly "$config"
+else                                # PX4 (SIH) K times real time: fly on the vehicles' clock
+  sleep "$(awk -v k="$speed" 'BEGIN { print 10 / k }')"
+  ftf-offboard fly "$config" --clock vehicle
+fi

@@ -2,7 +2,8 @@
 
 These tests start three real PX4 instances with ``../shared/px4-sitl/px4-sih`` (homes 3 m
 apart, real time) and fly ``sitl/px4_sitl_3.toml`` with ``ftf-offboard fly`` on the wall clock,
-exactly as the docs tell a user to. They run when that tool is present (CI has it) and are
+exactly as the docs tell a user to (one test starts twelve, at half speed, and flies
+``sitl/px4_sitl_12.toml`` on their clock). They run when that tool is present (CI has it) and are
 skipped with a one-line reason elsewhere. PX4's instance numbers and ports (14540+i, 18570+i)
 are fixed, so they run one at a time; every instance a test starts is stopped by it.
 
@@ -33,7 +34,8 @@ from e2e_flights import (PX4_UNREAD_STREAMS, fly_starved, starved_flight_landed,
                          what_it_said)
 from pymavlink import mavutil
 
-from benchmarks.real_px4_formation import CONFIG, PX4_SIH, fly, fly_builtin, start_px4_fleet, stop_px4_fleet
+from benchmarks.real_px4_formation import (CONFIG, PX4_SIH, REPO_ROOT, fly, fly_builtin, start_px4_fleet,
+                                           stop_px4_fleet)
 from ftf_offboard.run_metrics import formation_figures, formation_series
 from ftf_offboard.supervisor.autopilot import NEEDED_GLOBAL_POSITION_RATE_HZ
 
@@ -66,6 +68,21 @@ STARVED_STEADY_ERROR_BOUND_M = 0.3
 """max‖e_i‖ over the last 10 s of a formation whose supervisor is stopped 20–60 ms of every
 80 ms, m (measured 0.16, 0.16, 0.18 and 0.21 m in four flights; 0.23 m at worst over any 5 s
 after the first 20 s; not starved 0.11–0.16 m)."""
+TWELVE_CONFIG = REPO_ROOT / "sitl" / "px4_sitl_12.toml"
+TWELVE_SPEED = 0.5
+"""The twelve real PX4 fly at half speed: at real time they need ≈ 1.8 cores (≈ 15 % each),
+which on a 2-core machine starved every process at once (all twelve links fell silent for
+0.95 s together); at half speed ≈ 0.8 of a core, and ``fly --clock vehicle`` follows them."""
+TWELVE_STEADY_ERROR_BOUND_M = 0.2
+"""max‖e_i‖ of the twelve (the worst of twelve vehicles, not of three) over the last 10 s of
+``sitl/px4_sitl_12.toml``'s formation, m (measured 0.107–0.132 m in four 30 s flights,
+0.102–0.124 m in three of 40 s; 0.088–0.149 m over every 10 s window of these after 10 s)."""
+TWELVE_RESIDUAL_BOUND_M = 0.1
+"""The mean of the twelve's max‖e_i‖ over the same 10 s, m (measured 0.066–0.074 m)."""
+TWELVE_UNROUTED_FRAMES = 3
+"""Frames from a system id that no vehicle of their connection has, in a flight of twelve real
+PX4 (≈ 250 000 frames): none in six flights, one in the seventh, which the count alone could
+not place; ``links.unrouted_sources`` in run.json says where any came from."""
 PX4_OFFBOARD_MAIN_MODE = 6
 """PX4's custom main mode of OFFBOARD (px4_custom_mode.h)."""
 
@@ -353,3 +370,54 @@ def test_needed_telemetry_streams_on_real_px4(px4_fleet: Path, tmp_path: Path) -
     series = formation_series(run_dir)
     last = series.tau_s >= series.tau_s[-1] - 5.0
     assert series.worst_error_m[last].max() < STEADY_ERROR_BOUND_M, series.worst_error_m[last].max()
+
+
+def test_twelve_real_px4_three_on_one_port_fly_the_grid(tmp_path: Path) -> None:
+    """sitl/px4_sitl_12.toml on twelve real PX4 (half speed, ``fly --clock vehicle``): PX4 sends
+    instances 9, 10 and 11 all to port 14549, so px4_9, px4_10 and px4_11 share one connection
+    and are told apart by system id. Ten connections for twelve vehicles, every frame routed
+    (none taken for another's, and at most a stray frame from a system id no vehicle of its
+    connection has), each shared vehicle's log holding its own telemetry only; the fleet takes off, converges from ≈ 20 m apart, holds the 4 × 3 grid on
+    the figure eight, lands and disarms, exit 0, no convergence-monitor finding. Before this
+    config was tuned as px4_sitl_3.toml is, px4_11 started outside its geofence, and with that
+    fixed the paper's gains on a unit ring cycled at the tilt limit until the monitor landed the
+    fleet 7 s into the formation (``check``: unstable)."""
+    fleet = start_px4_fleet(tmp_path / "px4", count=12, speed=TWELVE_SPEED)
+    try:
+        config = tmp_path / "twelve.toml"
+        text = TWELVE_CONFIG.read_text()
+        assert "duration_s = 90.0" in text
+        config.write_text(text.replace("duration_s = 90.0", "duration_s = 30.0"))
+        run_dir = tmp_path / "run"
+        child = fly(run_dir, config, "--clock", "vehicle")
+        try:
+            code = child.wait(timeout=300)
+        finally:
+            if child.poll() is None:
+                os.killpg(child.pid, signal.SIGKILL)
+                child.wait()
+        assert code == 0, what_it_said(child)
+    finally:
+        stop_px4_fleet(fleet)
+    summary = json.loads((run_dir / "run.json").read_text())
+    vehicles = summary["vehicles"]
+    assert len(vehicles) == 12
+    assert {(v["role"], v["armed"]) for v in vehicles.values()} == {("landed", False)}, vehicles
+    assert summary["convergence_monitor"]["findings"] == []
+    links = summary["links"]
+    assert len(links["connections"]) == 10, links["connections"]
+    assert set(links["spoofed"].values()) == {0}, links["spoofed"]
+    assert links["unrouted"] <= TWELVE_UNROUTED_FRAMES, links["unrouted_sources"]
+    for k in (9, 10, 11):
+        name = f"px4_{k}"
+        assert links["addresses"][name] == f"127.0.0.1:{14580 + k}", links["addresses"]
+        heard = {m.get_srcSystem() for m in tlog_messages(run_dir / f"{name}.tlog")
+                 if m.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")}
+        assert heard == {k + 1}, (name, heard)
+    series = formation_series(run_dir)
+    tau, worst = series.tau_s, series.worst_error_m
+    assert tau[-1] > 25.0
+    last = tau >= tau[-1] - 10.0
+    assert worst[last].max() < TWELVE_STEADY_ERROR_BOUND_M, worst[last].max()
+    assert worst[last].mean() < TWELVE_RESIDUAL_BOUND_M, worst[last].mean()
+    assert worst[(tau >= 19.0) & (tau <= 21.0)].min() < CONVERGENCE_BOUND_M
