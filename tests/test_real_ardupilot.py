@@ -43,6 +43,8 @@ from e2e_flights import what_it_said
 from pymavlink import mavutil
 
 from benchmarks.ardupilot_step_response import measure_builtin, measure_real
+from benchmarks.real_px4_formation import PX4_SIH, start_px4_fleet, stop_px4_fleet
+from benchmarks.real_px4_formation import fly as _fly_config
 from benchmarks.step_response import StepFigures
 from ftf_offboard.ports import free_tcp_port, free_udp_port_block
 from ftf_offboard.run_metrics import formation_series
@@ -67,12 +69,19 @@ with the config's measured thrust lag (0 s), 0.034–0.065 m in two with its ver
 too. With PX4's 0.05 + 0.05 s the vertical command rang at 5–7 Hz,
 clipped at the thrust limits when the agents' samples were 12–16 ms old, and the vehicles sat up to
 0.2 m above their slots (0.105–0.287 m; docs/ardupilot.md, "The vertical loop")."""
-MIXED_ERROR_BOUND_M = 0.15
-"""max‖e_i‖ over the last 10 s with one built-in PX4 vehicle among real ArduPilot ones, m
-(measured 0.048 m; in a full run of the README command on 2026-12-24, 0.106 m: 0.074 m
-before the leader's stop ramp, then all three vehicles overran the stopping leader together,
-the built-in one by 0.106 m, where the all-ArduPilot formation test, held to issue 7's 0.10 m,
-had 0.053 m the same hour; rerun alone, 0.066 m)."""
+MIXED_GRAPH = ('[formation.graph]\nedges = [["ap_0", "ap_1", 0.5], ["ap_1", "px4_0", 0.5], ["px4_0", "ap_0", 0.5]]\n'
+               'pins = { ap_0 = 1.5, ap_1 = 1.5, px4_0 = 1.5 }')
+"""The mixed fleet flies sitl/px4_sitl_3.toml's graph (every vehicle pinned), not the ArduPilot
+config's paper path: at the path's far end, pinned only through ap_1 and ap_0, the real PX4
+held its slot to 0.18 and 0.25 m over the last 10 s (two flights; the ArduPilot vehicles 0.04–0.13 m),
+as three PX4 on the paper's graph do (tests/test_real_px4.py, PAPER_GRAPH): EKF2 wanders more
+than ArduPilot's EKF3 on SITL, and a vehicle needs its own pin to follow its estimate's wander."""
+MIXED_REAL_ERROR_BOUND_M = 0.15
+"""max‖e_i‖ over the last 10 s with one real PX4 among real ArduPilot ones and :data:`MIXED_GRAPH`,
+m (measured 0.077 and 0.080 m in two flights, the PX4 vehicle's; 0.062–0.112 m over every 10 s
+window after the first 10 s; the ArduPilot vehicles 0.010–0.023 m)."""
+METRES_PER_DEGREE_LAT = 111320.0
+"""The launchers' metres per degree of latitude (and of longitude × cos latitude)."""
 GUIDED_NOGPS = 20
 LAND = 9
 LOITER = 5
@@ -132,7 +141,7 @@ def _config_for(first: int, directory: Path) -> Path:
     for k in range(COUNT):
         text = text.replace(f"tcp://127.0.0.1:{5760 + 10 * k}", f"tcp://127.0.0.1:{5760 + 10 * (first + k)}")
         text = text.replace(f"system_id = {k + 1}\n", f"system_id = {first + k + 1}\n")
-    lon = HOME_LON_DEG + first * SPACING_M / (111320 * math.cos(math.radians(HOME_LAT_DEG)))
+    lon = HOME_LON_DEG + first * SPACING_M / (METRES_PER_DEGREE_LAT * math.cos(math.radians(HOME_LAT_DEG)))
     text = text.replace(f"lon_deg = {HOME_LON_DEG}", f"lon_deg = {lon:.9f}")
     assert f"lon_deg = {lon:.9f}" in text and f"system_id = {first + COUNT}\n" in text
     path = directory / "ardupilot_sitl_3.toml"
@@ -528,47 +537,42 @@ def test_a_refused_arm_is_reported_with_ardupilots_own_words(fleet: Fleet, tmp_p
     assert all(v["armed"] is False for v in summary["vehicles"].values())
 
 
-def test_a_mixed_fleet_of_real_ardupilot_and_a_builtin_px4_vehicle(fleet: Fleet, tmp_path: Path) -> None:
-    """ap_0 and ap_1 real ArduPilot over TCP, and the third vehicle a built-in PX4 vehicle over
-    UDP (PX4's personality and inner loop, 3 m beside where ap_0 and ap_1 stand, real time): one formation, one law,
-    each vehicle through its own adapter; all land and disarm, exit 0, and the formation holds."""
-    vehicle_port = free_udp_port_block(1)
-    bind_port = free_udp_port_block(1, avoid=(vehicle_port,))
+def test_a_mixed_fleet_of_real_ardupilot_and_real_px4(fleet: Fleet, tmp_path: Path) -> None:
+    """ap_0 and ap_1 real ArduPilot over TCP, and the third vehicle a real PX4 v1.16 (SIH) over
+    UDP, homed 3 m beside where ap_0 and ap_1 stand, on :data:`MIXED_GRAPH`: one formation, one
+    law, each vehicle through its own adapter (GUIDED_NOGPS and GUID_OPTIONS on ArduPilot,
+    OFFBOARD on PX4), all on the wall clock at real time; all land and disarm, exit 0, no
+    convergence-monitor finding, and the formation holds."""
+    if not PX4_SIH.exists():
+        pytest.skip(f"real PX4 SITL not present ({PX4_SIH})")
     text = fleet.config.read_text()
     third = text.index('[[vehicles]]\nname = "ap_2"')
     end = text.index("[formation]")
-    text = text[:third] + (f'[[vehicles]]\nname = "px4_2"\nurl = "udpin://127.0.0.1:{vehicle_port}"\n'
-                           f'system_id = 200\nautopilot = "px4"\nhover_thrust = 0.5\n\n') + text[end:]
     config = tmp_path / "mixed.toml"
-    config.write_text(text)
-    lat, lon = HOME_LAT_DEG, HOME_LON_DEG + fleet.first * SPACING_M / (111320 * math.cos(math.radians(HOME_LAT_DEG)))
-    start_x, start_y = _clear_start_enu(fleet, (0, 1))
-    sim = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "sim", "--count", "1", "--target-base-port",
-                            str(vehicle_port), "--bind-base-port", str(bind_port), "--sysid-base", "200", "--gcs-port", "0",
-                            "--home", f"{lat:.9f},{lon:.9f},488", f"--initial-positions={start_x:.3f},{start_y:.3f},0"],
-                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    mixed = (text[:third] + '[[vehicles]]\nname = "px4_0"\nurl = "udpin://127.0.0.1:14540"\nsystem_id = 1\n'
+             'autopilot = "px4"\n\n' + text[end:])
+    graph = mixed.index("[formation.graph]")
+    config.write_text(mixed[:graph] + MIXED_GRAPH + mixed[mixed.index("\n\n", graph):])
+    x, y = _clear_start_enu(fleet, (0, 1))
+    metres_per_degree_lon = METRES_PER_DEGREE_LAT * math.cos(math.radians(HOME_LAT_DEG))
+    home = {"PX4_HOME_LAT": f"{HOME_LAT_DEG + y / METRES_PER_DEGREE_LAT:.9f}",
+            "PX4_HOME_LON": f"{HOME_LON_DEG + (fleet.first * SPACING_M + x) / metres_per_degree_lon:.9f}"}
+    px4 = start_px4_fleet(tmp_path / "px4", count=1, spacing_m=None, environment=home)
     try:
-        assert sim.stdout is not None and sim.stdout.readline().startswith("ready:"), sim.stderr.read() if sim.stderr else ""
         run_dir = tmp_path / "run"
-        child = subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "fly", str(config), "--out", str(run_dir),
-                                  "--quiet"], text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 start_new_session=True)
+        child = _fly_config(run_dir, config)
         assert _finish(child) == 0, what_it_said(child)
     finally:
-        os.killpg(sim.pid, signal.SIGTERM)
-        try:
-            sim.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(sim.pid, signal.SIGKILL)
-            sim.wait()
+        stop_px4_fleet(px4)
     summary = json.loads((run_dir / "run.json").read_text())
     vehicles = summary["vehicles"]
     assert {v["role"] for v in vehicles.values()} == {"landed"}, vehicles
     assert vehicles["ap_0"]["last_mode"] == "LAND" and vehicles["ap_1"]["last_mode"] == "LAND", vehicles
     assert all(v["armed"] is False for v in vehicles.values()), vehicles
+    assert summary["convergence_monitor"]["findings"] == []
     series = formation_series(run_dir)
     last = series.tau_s >= series.tau_s[-1] - 10.0
-    assert series.worst_error_m[last].max() < MIXED_ERROR_BOUND_M, series.worst_error_m[last].max()
+    assert series.worst_error_m[last].max() < MIXED_REAL_ERROR_BOUND_M, series.worst_error_m[last].max()
 
 
 def test_a_vehicle_lost_mid_formation_leaves_and_the_others_fly_on(fleet: Fleet, tmp_path: Path) -> None:

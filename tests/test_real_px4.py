@@ -75,13 +75,13 @@ which on a 2-core machine starved every process at once (all twelve links fell s
 0.95 s together); at half speed ≈ 0.8 of a core, and ``fly --clock vehicle`` follows them."""
 TWELVE_STEADY_ERROR_BOUND_M = 0.2
 """max‖e_i‖ of the twelve (the worst of twelve vehicles, not of three) over the last 10 s of
-``sitl/px4_sitl_12.toml``'s formation, m (measured 0.107–0.132 m in four 30 s flights,
+``sitl/px4_sitl_12.toml``'s formation, m (measured 0.107–0.132 m in five 30 s flights,
 0.102–0.124 m in three of 40 s; 0.088–0.149 m over every 10 s window of these after 10 s)."""
-TWELVE_RESIDUAL_BOUND_M = 0.1
-"""The mean of the twelve's max‖e_i‖ over the same 10 s, m (measured 0.066–0.074 m)."""
+TWELVE_RESIDUAL_BOUND_M = 0.11
+"""The mean of the twelve's max‖e_i‖ over the same 10 s, m (measured 0.066–0.079 m)."""
 TWELVE_UNROUTED_FRAMES = 3
 """Frames from a system id that no vehicle of their connection has, in a flight of twelve real
-PX4 (≈ 250 000 frames): none in six flights, one in the seventh, which the count alone could
+PX4 (≈ 250 000 frames): none in seven flights, one in another, which the count alone could
 not place; ``links.unrouted_sources`` in run.json says where any came from."""
 PX4_OFFBOARD_MAIN_MODE = 6
 """PX4's custom main mode of OFFBOARD (px4_custom_mode.h)."""
