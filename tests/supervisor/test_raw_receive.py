@@ -99,6 +99,8 @@ async def _receive(raw: bool, tmp: Path, datagrams: list[list[bytes]]) -> dict[s
         await asyncio.sleep(0.01)
     counters = links.counters()
     counters.pop("addresses")
+    for source in counters["unrouted_sources"]:  # each run sends from its own ephemeral port
+        source["first_from"] = source["first_from"].rsplit(":", 1)[0]
     result = {
         "arrays": {name: getattr(state, name).copy() for name in (
             "position_ned", "velocity_ned", "euler_ned", "rates_frd", "heartbeats", "landed_state",
