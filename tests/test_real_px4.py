@@ -124,9 +124,9 @@ def _wait_for_formation(run_dir: Path, child: subprocess.Popen[str], seconds: fl
     pytest.fail("the formation phase did not last long enough")
 
 
-def _finish(child: subprocess.Popen[str]) -> int:
+def _finish(child: subprocess.Popen[str], timeout_s: float = 240.0) -> int:
     try:
-        child.wait(timeout=240)
+        child.wait(timeout=timeout_s)
     finally:
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGKILL)
@@ -390,13 +390,7 @@ def test_twelve_real_px4_three_on_one_port_fly_the_grid(tmp_path: Path) -> None:
         config.write_text(text.replace("duration_s = 90.0", "duration_s = 30.0"))
         run_dir = tmp_path / "run"
         child = fly(run_dir, config, "--clock", "vehicle")
-        try:
-            code = child.wait(timeout=300)
-        finally:
-            if child.poll() is None:
-                os.killpg(child.pid, signal.SIGKILL)
-                child.wait()
-        assert code == 0, what_it_said(child)
+        assert _finish(child, timeout_s=300.0) == 0, what_it_said(child)
     finally:
         stop_px4_fleet(fleet)
     summary = json.loads((run_dir / "run.json").read_text())
