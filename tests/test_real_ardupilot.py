@@ -43,8 +43,7 @@ from e2e_flights import what_it_said
 from pymavlink import mavutil
 
 from benchmarks.ardupilot_step_response import measure_builtin, measure_real
-from benchmarks.real_px4_formation import PX4_SIH, start_px4_fleet, stop_px4_fleet
-from benchmarks.real_px4_formation import fly as _fly_config
+from benchmarks.real_px4_formation import PX4_SIH, fly, start_px4_fleet, stop_px4_fleet
 from benchmarks.step_response import StepFigures
 from ftf_offboard.ports import free_tcp_port, free_udp_port_block
 from ftf_offboard.run_metrics import formation_series
@@ -166,9 +165,8 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
 
 
 def _fly(fleet: Fleet, run_dir: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "ftf_offboard.cli", "fly", str(fleet.config), "--out", str(run_dir),
-                             "--quiet"], text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    """``ftf-offboard fly`` of the fleet's config, as the real-PX4 tests start it."""
+    return fly(run_dir, fleet.config)
 
 
 def _finish(child: subprocess.Popen[str], timeout_s: float = 400.0) -> int:
@@ -560,7 +558,7 @@ def test_a_mixed_fleet_of_real_ardupilot_and_real_px4(fleet: Fleet, tmp_path: Pa
     px4 = start_px4_fleet(tmp_path / "px4", count=1, spacing_m=None, environment=home)
     try:
         run_dir = tmp_path / "run"
-        child = _fly_config(run_dir, config)
+        child = fly(run_dir, config)
         assert _finish(child) == 0, what_it_said(child)
     finally:
         stop_px4_fleet(px4)

@@ -377,9 +377,10 @@ def test_twelve_real_px4_three_on_one_port_fly_the_grid(tmp_path: Path) -> None:
     instances 9, 10 and 11 all to port 14549, so px4_9, px4_10 and px4_11 share one connection
     and are told apart by system id. Ten connections for twelve vehicles, every frame routed
     (none taken for another's, and at most a stray frame from a system id no vehicle of its
-    connection has), each shared vehicle's log holding its own telemetry only; the fleet takes off, converges from ≈ 20 m apart, holds the 4 × 3 grid on
-    the figure eight, lands and disarms, exit 0, no convergence-monitor finding. Before this
-    config was tuned as px4_sitl_3.toml is, px4_11 started outside its geofence, and with that
+    connection has), each shared vehicle's log holding its own telemetry only; the fleet takes
+    off, converges from ≈ 20 m apart, holds the 4 × 3 grid on the figure eight, lands and
+    disarms, exit 0, no convergence-monitor finding. Before this config was tuned as
+    px4_sitl_3.toml is, px4_10 and px4_11 started on or past its geofence, and with that
     fixed the paper's gains on a unit ring cycled at the tilt limit until the monitor landed the
     fleet 7 s into the formation (``check``: unstable)."""
     fleet = start_px4_fleet(tmp_path / "px4", count=12, speed=TWELVE_SPEED)
