@@ -6,15 +6,12 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment
 
 from ftf_offboard.formation import grid_offsets
-from ftf_offboard.slots import (
-    DENSE_MAX_VEHICLES,
-    assign_slots,
-    closest_pair,
-    nearest_separation,
-    slot_points,
-)
+from ftf_offboard.slots import assign_slots, closest_pair, nearest_separation, slot_points
 
 
 def _segments_min_distance(starts: np.ndarray, ends: np.ndarray, samples: int = 201) -> float:
@@ -79,11 +76,85 @@ def test_nearest_separation_and_the_closest_pair() -> None:
     assert nearest_separation(np.zeros((0, 3)))[0].size == 0
 
 
-def test_the_dense_and_the_tree_separations_agree() -> None:
-    positions = np.random.default_rng(5).uniform(-20.0, 20.0, (DENSE_MAX_VEHICLES + 1, 3))
-    tree = nearest_separation(positions)
-    dense = nearest_separation(positions[: DENSE_MAX_VEHICLES])
-    assert tree[0].size == DENSE_MAX_VEHICLES + 1
-    inside = np.flatnonzero(tree[1][: DENSE_MAX_VEHICLES] < DENSE_MAX_VEHICLES)
-    np.testing.assert_allclose(tree[0][inside], dense[0][inside])
-    assert (tree[1][inside] == dense[1][inside]).all()
+def _brute_force_nearest(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair's distance, the diagonal excluded; ties to the lowest index (numpy's argmin)."""
+    squared = ((positions[:, None, :] - positions[None, :, :]) ** 2).sum(axis=2)
+    np.fill_diagonal(squared, np.inf)
+    neighbours = np.argmin(squared, axis=1)
+    return np.sqrt(squared[np.arange(len(positions)), neighbours]), neighbours
+
+
+@pytest.mark.parametrize("count", [2, 3, 41, 400])
+def test_the_sweep_finds_every_nearest_neighbour_of_a_random_fleet(count: int) -> None:
+    positions = np.random.default_rng(count).uniform(-20.0, 20.0, (count, 3))
+    distances, neighbours = nearest_separation(positions)
+    expected_distances, expected_neighbours = _brute_force_nearest(positions)
+    np.testing.assert_allclose(distances, expected_distances, rtol=1e-12)
+    assert neighbours.tolist() == expected_neighbours.tolist()
+
+
+def test_on_a_grid_every_tie_goes_to_the_lowest_index_as_the_dense_search_gives() -> None:
+    """A grid has four neighbours at the same distance; the sweep visits them in x order, so
+    without the tie rule it would name another one than a dense argmin."""
+    positions = slot_points(grid_offsets(100, 3.0), np.array([0.0, 0.0, 5.0]))
+    distances, neighbours = nearest_separation(positions)
+    expected_distances, expected_neighbours = _brute_force_nearest(positions)
+    np.testing.assert_allclose(distances, expected_distances, rtol=1e-12)
+    assert neighbours.tolist() == expected_neighbours.tolist()
+
+
+def test_a_fleet_lined_up_north_south_is_swept_along_its_line() -> None:
+    """Every vehicle at one x: the sweep must take y, the widest axis, and still be exact."""
+    positions = np.column_stack([np.zeros(50), np.random.default_rng(9).permutation(50) * 2.0, np.full(50, 5.0)])
+    distances, neighbours = nearest_separation(positions)
+    expected_distances, expected_neighbours = _brute_force_nearest(positions)
+    np.testing.assert_allclose(distances, expected_distances)
+    assert neighbours.tolist() == expected_neighbours.tolist()
+
+
+_coordinates = st.floats(-50.0, 50.0, allow_nan=False).map(lambda value: round(value, 1))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(_coordinates, _coordinates, _coordinates), min_size=2, max_size=30))
+def test_the_sweep_agrees_with_every_pair_checked(points: list[tuple[float, float, float]]) -> None:
+    """Coordinates on a 0.1 m lattice, so coincident vehicles and equal gaps (ties) come often."""
+    positions = np.array(points)
+    distances, neighbours = nearest_separation(positions)
+    expected_distances, expected_neighbours = _brute_force_nearest(positions)
+    np.testing.assert_allclose(distances, expected_distances, rtol=1e-12, atol=0.0)
+    assert neighbours.tolist() == expected_neighbours.tolist()
+
+
+@pytest.mark.parametrize("count", [1, 2, 7, 60, 300])
+def test_the_assignment_costs_what_scipys_linear_sum_assignment_costs(count: int) -> None:
+    """scipy (a test dependency only) is the reference: the same optimal total, to rounding."""
+    rng = np.random.default_rng(100 + count)
+    starts = rng.uniform(-30.0, 30.0, (count, 3))
+    slots = slot_points(grid_offsets(count, 2.5), np.array([0.0, 0.0, 6.0]))
+    cost = ((starts[:, None, :] - slots[None, :, :]) ** 2).sum(axis=2)
+    rows, columns = linear_sum_assignment(cost)
+    assignment = assign_slots(starts, slots)
+    assert sorted(assignment.slots.tolist()) == list(range(count))
+    assert assignment.squared_travel_m2 == pytest.approx(float(cost[rows, columns].sum()), rel=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 9), st.integers(0, 2**32 - 1), st.sampled_from([0.5, 1.0, 3.0]))
+def test_the_assignment_is_optimal_with_many_equal_costs(count: int, seed: int, lattice_m: float) -> None:
+    """Starts and slots on a coarse lattice: many pairings cost the same (degenerate reduced
+    costs, where an augmenting path method goes wrong if its tie rule is)."""
+    rng = np.random.default_rng(seed)
+    starts = rng.integers(-2, 3, (count, 3)) * lattice_m
+    slots = rng.integers(-2, 3, (count, 3)) * lattice_m
+    cost = ((starts[:, None, :] - slots[None, :, :]) ** 2).sum(axis=2)
+    rows, columns = linear_sum_assignment(cost)
+    assignment = assign_slots(starts, slots)
+    assert sorted(assignment.slots.tolist()) == list(range(count))
+    assert assignment.squared_travel_m2 == pytest.approx(float(cost[rows, columns].sum()), abs=1e-9)
+
+
+def test_a_position_that_is_not_a_number_is_refused_by_name() -> None:
+    starts = np.array([[0.0, 0.0, 0.0], [np.nan, 1.0, 0.0]])
+    with pytest.raises(ValueError, match="finite"):
+        assign_slots(starts, np.zeros((2, 3)))

@@ -33,6 +33,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from ftf_offboard import slots
 from ftf_offboard import yaw as yaw_reference
 from ftf_offboard.config import FlightConfig
 from ftf_offboard.errors import UsageError
@@ -228,6 +229,7 @@ class Flight:
         sequencer: Sequencer | None = None
         interrupted = False
         try:
+            slots.warm_up()  # before any socket opens: a first compile must not leave samples waiting in one
             links = await Links.open(config.vehicles, state, self.logs.tlogs)
             self.link_quality = LinkQualityMonitor(links.sequences(), self.names, policy_of(config.failsafe))
             sequencer = Sequencer(config, state, links, self.law.formation_gate, self.law.end_gate,
