@@ -184,16 +184,32 @@ class FleetSnapshot:
         return self.heading_cdeg_array.tolist()
 
     @cached_property
+    def target_quaternion_array(self) -> np.ndarray:
+        return attitude_quaternion_ned(self._target_euler_enu)
+
+    @cached_property
     def target_quaternion(self) -> list[list[float]]:
-        return attitude_quaternion_ned(self._target_euler_enu).tolist()
+        return self.target_quaternion_array.tolist()
+
+    @cached_property
+    def target_thrust_array(self) -> np.ndarray:
+        return np.clip(self._target_thrust, 0.0, 1.0)
 
     @cached_property
     def target_thrust(self) -> list[float]:
-        return np.clip(self._target_thrust, 0.0, 1.0).tolist()
+        return self.target_thrust_array.tolist()
+
+    @cached_property
+    def target_position_ned_array(self) -> np.ndarray:
+        return enu_to_ned(self._target_position_enu - self._origins_enu)
 
     @cached_property
     def target_position_ned(self) -> list[list[float]]:
-        return enu_to_ned(self._target_position_enu - self._origins_enu).tolist()
+        return self.target_position_ned_array.tolist()
+
+    @cached_property
+    def target_kind_array(self) -> np.ndarray:
+        return self._target_kind
 
     @cached_property
     def target_kind(self) -> list[int]:

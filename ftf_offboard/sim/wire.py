@@ -25,9 +25,14 @@ from pymavlink.dialects.v20 import common as mavlink
 from ftf_offboard.mavlink.batch_packer import BatchFramePacker
 from ftf_offboard.mavlink.codec import FramePacker
 from ftf_offboard.mavlink.transport import MavlinkEndpoint
+from ftf_offboard.sim.firmware import KIND_POSITION, KIND_RATES
 from ftf_offboard.sim.telemetry import (
+    _ATTITUDE_TARGET_ATTITUDE_IGNORED,
+    _ATTITUDE_TARGET_RATES_IGNORED,
     _INT16,
     _INT32,
+    _POSITION_TARGET_ALL_IGNORED,
+    _UINT16,
     BUILDERS,
     FleetSnapshot,
     TelemetrySource,
@@ -122,6 +127,62 @@ def global_position_int_columns(snap: FleetSnapshot, rows: np.ndarray) -> Sequen
             snap.heading_cdeg_array[rows])
 
 
+def _in_wire_order(message_class: Any, values: dict[str, Any]) -> list[Any]:
+    """``message_class``'s payload columns in wire order from ``values`` by field name (the
+    order of its constructor, as the builders of :mod:`~ftf_offboard.sim.telemetry` give them);
+    an array field's value is its columns, one per element."""
+    columns: list[Any] = []
+    for name, length in zip(message_class.ordered_fieldnames, message_class.array_lengths):
+        columns.extend(values[name] if length else (values[name],))
+    return columns
+
+
+def gps_raw_int_columns(snap: FleetSnapshot, rows: np.ndarray) -> Sequence[Any]:
+    """GPS_RAW_INT's payload columns (as :func:`~ftf_offboard.sim.telemetry.gps_raw_int`)."""
+    velocity = snap.velocity_ned_array[rows]
+    north, east = velocity[:, 0], velocity[:, 1]
+    alt_mm = wire_int_array(snap.alt_m_array[rows] * 1000.0, _INT32)
+    return _in_wire_order(mavlink.MAVLink_gps_raw_int_message, {
+        "time_usec": snap.time_usec, "fix_type": mavlink.GPS_FIX_TYPE_3D_FIX,
+        "lat": snap.lat_e7_array[rows], "lon": snap.lon_e7_array[rows], "alt": alt_mm, "eph": 80, "epv": 120,
+        "vel": wire_int_array(np.hypot(north, east) * 100.0, _UINT16),
+        "cog": wire_int_array(np.degrees(np.arctan2(east, north)) % 360.0 * 100.0, _UINT16) % 36000,
+        "satellites_visible": 10, "alt_ellipsoid": alt_mm, "h_acc": 500, "v_acc": 800, "vel_acc": 100,
+        "hdg_acc": 0, "yaw": 0})
+
+
+def altitude_columns(snap: FleetSnapshot, rows: np.ndarray) -> Sequence[Any]:
+    """ALTITUDE's payload columns (as :func:`~ftf_offboard.sim.telemetry.altitude`)."""
+    amsl = snap.alt_m_array[rows]
+    local_up = -snap.position_ned_array[rows, 2]
+    return _in_wire_order(mavlink.MAVLink_altitude_message, {
+        "time_usec": snap.time_usec, "altitude_monotonic": amsl, "altitude_amsl": amsl, "altitude_local": local_up,
+        "altitude_relative": snap.relative_alt_m_array[rows], "altitude_terrain": np.nan,
+        "bottom_clearance": local_up})
+
+
+def attitude_target_columns(snap: FleetSnapshot, rows: np.ndarray) -> Sequence[Any]:
+    """ATTITUDE_TARGET's payload columns (as :func:`~ftf_offboard.sim.telemetry.attitude_target`)."""
+    masks = np.where(snap.target_kind_array[rows] == KIND_RATES, _ATTITUDE_TARGET_ATTITUDE_IGNORED,
+                     _ATTITUDE_TARGET_RATES_IGNORED)
+    return _in_wire_order(mavlink.MAVLink_attitude_target_message, {
+        "time_boot_ms": snap.time_boot_ms, "type_mask": masks, "q": snap.target_quaternion_array[rows].T,
+        "body_roll_rate": 0.0, "body_pitch_rate": 0.0, "body_yaw_rate": 0.0,
+        "thrust": snap.target_thrust_array[rows]})
+
+
+def position_target_local_ned_columns(snap: FleetSnapshot, rows: np.ndarray) -> Sequence[Any]:
+    """POSITION_TARGET_LOCAL_NED's payload columns (as
+    :func:`~ftf_offboard.sim.telemetry.position_target_local_ned`)."""
+    flying_to = snap.target_kind_array[rows] == KIND_POSITION
+    target = np.where(flying_to[:, None], snap.target_position_ned_array[rows], np.nan)
+    return _in_wire_order(mavlink.MAVLink_position_target_local_ned_message, {
+        "time_boot_ms": snap.time_boot_ms, "coordinate_frame": mavlink.MAV_FRAME_LOCAL_NED,
+        "type_mask": np.where(flying_to, 0x0DF8, _POSITION_TARGET_ALL_IGNORED),
+        "x": target[:, 0], "y": target[:, 1], "z": target[:, 2],
+        **dict.fromkeys(("vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate"), np.nan)})
+
+
 BATCH_BUILDERS: dict[int, tuple[BatchFramePacker, WireColumns]] = {
     message_id: (BatchFramePacker(message_id), columns)
     for message_id, columns in (
@@ -129,9 +190,17 @@ BATCH_BUILDERS: dict[int, tuple[BatchFramePacker, WireColumns]] = {
         (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, attitude_quaternion_columns),
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, local_position_ned_columns),
         (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, global_position_int_columns),
+        (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, gps_raw_int_columns),
+        (mavlink.MAVLINK_MSG_ID_ALTITUDE, altitude_columns),
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, attitude_target_columns),
+        (mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, position_target_local_ned_columns),
     )
 }
-"""The streams packed for many vehicles at once, by id (the same as :data:`WIRE_BUILDERS`)."""
+"""The streams packed for many vehicles at once, by id: the four of :data:`WIRE_BUILDERS` and
+the four 10 Hz streams that read only the snapshot (GPS_RAW_INT, ALTITUDE, ATTITUDE_TARGET,
+POSITION_TARGET_LOCAL_NED). Until 2026-12-25 those four were built as pymavlink messages
+vehicle by vehicle, and cost the 100-vehicle grid's simulator as much as the 230 high-rate
+messages a second packed together (py-spy: 44 % of its packing each)."""
 
 
 FLEET_PACKING_MIN_LINKS = 16

@@ -74,7 +74,7 @@ def test_a_fleets_frames_packed_together_are_each_links_frames(odd: bool) -> Non
     wall_clock = {mavlink.MAVLINK_MSG_ID_SYSTEM_TIME}  # reads the wall clock: differs call to call
     due = [mavlink.MAVLINK_MSG_ID_HEARTBEAT, *BATCH_BUILDERS,
            *sorted(set(BUILDERS) - set(BATCH_BUILDERS) - wall_clock)]
-    assert set(BATCH_BUILDERS) == set(WIRE_BUILDERS)
+    assert set(WIRE_BUILDERS) <= set(BATCH_BUILDERS)
 
     def endpoints(first_sequences: list[int]) -> list[MavlinkEndpoint]:
         links = []
@@ -256,8 +256,9 @@ def test_a_large_fleet_packed_together_sends_what_a_small_one_sends_link_by_link
     small, large = per_vehicle.values()
     for (system, message_id), messages in small.items():
         assert len(large[(system, message_id)]) == len(messages), (system, message_id)
-        if message_id in BATCH_BUILDERS:  # the fleet-packed streams: the same values, vehicle by vehicle
-            assert [m.to_dict() for m in large[(system, message_id)]] == [m.to_dict() for m in messages]
+        if message_id in BATCH_BUILDERS:  # the fleet-packed streams: the same payload bytes, vehicle by vehicle
+            assert [bytes(m.get_payload()) for m in large[(system, message_id)]] == [
+                bytes(m.get_payload()) for m in messages], (system, message_id)
     first_fixes = {(large[(system, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)][0].lat,
                     large[(system, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)][0].lon)
                    for system in range(1, large_count + 1)}
