@@ -154,9 +154,11 @@ async def tick_costs(n: int, raw_receive: bool = True) -> dict[str, np.ndarray]:
     autopilot = Px4Autopilot()
     yaw = np.zeros(n)
     costs: dict[str, list[float]] = {"decode": [], "law": [], "encode_send": [], "csv": []}
-    batches = [_telemetry_frames(n, 20 * (k + 1), rng) for k in range(8)]
     for k in range(TICKS):
-        frames = batches[k % len(batches)]
+        # Each tick's own datagrams, stamped 20 ms after the last: a batch replayed with an older
+        # time_boot_ms is rejected (time_backwards), which until 2026-12-25 made most samples
+        # after the eighth tick take the rejection path, not the one a flight takes.
+        frames = _telemetry_frames(n, 20 * (k + 1), rng)
         t0 = time.perf_counter()
         for j, frame in enumerate(frames):
             endpoint_of[j].datagram_received(frame, sink_address)
