@@ -36,6 +36,8 @@ from pymavlink import mavutil
 
 from benchmarks.real_px4_formation import (CONFIG, PX4_SIH, REPO_ROOT, fly, fly_builtin, start_px4_fleet,
                                            stop_px4_fleet)
+from ftf_offboard.impair import Impairment, ImpairmentProxy
+from ftf_offboard.ports import free_udp_port_block
 from ftf_offboard.run_metrics import formation_figures, formation_series
 from ftf_offboard.supervisor.autopilot import NEEDED_GLOBAL_POSITION_RATE_HZ
 
@@ -253,6 +255,72 @@ def test_a_mode_change_by_another_client_is_respected(px4_fleet: Path, tmp_path:
     roles = {name: v["role"] for name, v in summary["vehicles"].items()}
     assert roles["px4_1"] == "pilot", roles
     assert roles["px4_0"] == "landed" and roles["px4_2"] == "landed", roles
+
+
+def _last_heartbeat(port: int, system_id: int, seconds: float) -> object | None:
+    """The last autopilot HEARTBEAT of ``system_id`` heard on the offboard port ``port`` within ``seconds``."""
+    link = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
+    last = None
+    deadline = time.monotonic() + seconds
+    try:
+        while time.monotonic() < deadline:
+            message = link.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if message is not None and message.get_srcSystem() == system_id and message.autopilot == 12:
+                last = message
+    finally:
+        link.close()
+    return last
+
+
+LINK_LOSS_AFTER_S = 8.0
+"""Formation seconds after which px4_1's link turns dead-ish (the formation is within 0.25 m after
+4.2–4.5 s)."""
+
+
+def test_a_dead_ish_link_lands_that_real_px4_by_the_link_quality_policy_and_the_others_fly_on(
+        px4_fleet: Path, tmp_path: Path) -> None:
+    """The impairment proxy sits between the supervisor and three real PX4 (on PX4's own target
+    ports 14540+i, forwarding to the supervisor's ports): mid-formation px4_1's link starts losing
+    90 % of its datagrams both ways. The link-quality policy takes px4_1 out and lands it (exit 1:
+    not a clean flight), px4_0 and px4_2 hold the formation and land at its end, and afterwards
+    px4_1 itself says, on its own link, that it is disarmed. Until now the policy had been flown
+    against the built-in vehicle only."""
+    forward = free_udp_port_block(3)
+    text = CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 30.0")
+    for i in range(3):
+        assert f'url = "udpin://0.0.0.0:{14540 + i}"' in text
+        text = text.replace(f'url = "udpin://0.0.0.0:{14540 + i}"', f'url = "udpin://127.0.0.1:{forward + i}"')
+    config = tmp_path / "impaired.toml"
+    config.write_text(text)
+    proxy = ImpairmentProxy(3, 14540, forward, seed=5).start()
+    try:
+        run_dir = tmp_path / "run"
+        child = fly(run_dir, config)
+        _wait_for_formation(run_dir, child, LINK_LOSS_AFTER_S)
+        proxy.set(Impairment(loss=0.9), links=[1])
+        code = _finish(child)
+        dropped = proxy.counters()[1]
+    finally:
+        proxy.close()
+    summary = json.loads((run_dir / "run.json").read_text())
+    vehicles, quality = summary["vehicles"], summary["link_quality"]["vehicles"]
+    assert vehicles["px4_1"]["role"] in ("landing", "landed", "lost"), vehicles["px4_1"]
+    assert quality["px4_1"]["landed_by_policy"], quality["px4_1"]
+    assert quality["px4_1"]["worst_window_loss_fraction"] >= 0.5, quality["px4_1"]
+    assert dropped["to_supervisor"]["dropped"] > 0 and dropped["to_vehicle"]["dropped"] > 0, dropped
+    assert any("px4_1 landing: link quality: link lost" in event for event in summary["events"]), summary["events"]
+    for name in ("px4_0", "px4_2"):
+        assert (vehicles[name]["role"], vehicles[name]["armed"]) == ("landed", False), (name, vehicles[name])
+        assert not quality[name]["degraded"] and not quality[name]["landed_by_policy"], (name, quality[name])
+    assert code == 1, what_it_said(child)
+    rows = [r for r in _rows(run_dir) if r["phase"] == "formation" and r["vehicle"] in ("px4_0", "px4_2")]
+    end_s = float(rows[-1]["time_s"])
+    last = [math.dist((0.0, 0.0, 0.0), (float(r["ex_m"]), float(r["ey_m"]), float(r["ez_m"])))
+            for r in rows if float(r["time_s"]) >= end_s - 10.0]
+    assert max(last) < STEADY_ERROR_BOUND_M, max(last)
+    heartbeat = _last_heartbeat(14541, 2, 5.0)
+    assert heartbeat is not None, "px4_1 sent no heartbeat after the flight"
+    assert not heartbeat.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, heartbeat
 
 
 AGENT_NAMES = ("px4_0", "px4_1", "px4_2")
