@@ -203,6 +203,16 @@ class ImpairmentProxy:
                 link.up.impairment = to_supervisor if impaired else Impairment()
                 link.down.impairment = to_vehicle if impaired else Impairment()
 
+    def set_link(self, index: int, to_supervisor: Impairment, to_vehicle: Impairment | None = None) -> None:
+        """Impair link ``index`` from now on (``to_vehicle`` None: as ``to_supervisor``); every
+        other link keeps what it has (:meth:`set` makes the links it is not given clean)."""
+        if not 0 <= index < len(self.links):
+            raise UsageError(f"impair: link {index}: only 0..{len(self.links) - 1} exist")
+        with self._lock:
+            link = self.links[index]
+            link.up.impairment = to_supervisor
+            link.down.impairment = to_supervisor if to_vehicle is None else to_vehicle
+
     def counters(self) -> list[dict[str, dict[str, int]]]:
         """Per link, per direction: received, dropped, duplicated, reordered, sent."""
         with self._lock:

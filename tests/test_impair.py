@@ -202,6 +202,27 @@ def test_only_the_chosen_links_are_impaired() -> None:
     assert clean == list(range(50)) and dead == []
 
 
+def test_one_link_changed_alone_leaves_the_others_as_they_were() -> None:
+    """``set_link`` cleans link 0 of a proxy whose every link is dead; link 1 stays dead (where
+    ``set`` would have cleaned every link it was not given)."""
+    base = free_udp_port_block(4)
+    echoes = [_Echo(base + 2), _Echo(base + 3)]
+    proxy = ImpairmentProxy(2, base, base + 2, to_supervisor=Impairment(loss=1.0)).start()
+    try:
+        proxy.set_link(0, Impairment())
+        clean, v0 = _echo_round_trip(base, 50, gap_s=0.0005)
+        dead, v1 = _echo_round_trip(base + 1, 50)
+        v0.close()
+        v1.close()
+        with pytest.raises(UsageError, match="link 2: only 0..1 exist"):
+            proxy.set_link(2, Impairment())
+    finally:
+        proxy.close()
+        for echo in echoes:
+            echo.close()
+    assert clean == list(range(50)) and dead == []
+
+
 def test_the_impair_command_relays_until_terminated_and_reports_its_counters(children) -> None:
     base = free_udp_port_block(2)
     echo = _Echo(base + 1)

@@ -27,6 +27,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -257,7 +258,7 @@ def test_a_mode_change_by_another_client_is_respected(px4_fleet: Path, tmp_path:
     assert roles["px4_0"] == "landed" and roles["px4_2"] == "landed", roles
 
 
-def _last_heartbeat(port: int, system_id: int, seconds: float) -> object | None:
+def _last_heartbeat(port: int, system_id: int, seconds: float) -> Any:
     """The last autopilot HEARTBEAT of ``system_id`` heard on the offboard port ``port`` within ``seconds``."""
     link = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
     last = None
@@ -275,16 +276,20 @@ def _last_heartbeat(port: int, system_id: int, seconds: float) -> object | None:
 LINK_LOSS_AFTER_S = 8.0
 """Formation seconds after which px4_1's link turns dead-ish (the formation is within 0.25 m after
 4.2–4.5 s)."""
+LOSSY_STEADY_ERROR_BOUND_M = 0.25
+"""max‖e_i‖ of px4_0 and px4_2 over the last 10 s of a formation whose every link loses 20 % of
+its datagrams both ways, m (measured 0.087–0.190 m in five flights; 0.070–0.106 m on clean links)."""
 
 
-def test_a_dead_ish_link_lands_that_real_px4_by_the_link_quality_policy_and_the_others_fly_on(
+def test_a_lossy_network_is_reported_and_a_dead_ish_link_lands_that_real_px4_by_the_policy(
         px4_fleet: Path, tmp_path: Path) -> None:
     """The impairment proxy sits between the supervisor and three real PX4 (on PX4's own target
-    ports 14540+i, forwarding to the supervisor's ports): mid-formation px4_1's link starts losing
-    90 % of its datagrams both ways. The link-quality policy takes px4_1 out and lands it (exit 1:
-    not a clean flight), px4_0 and px4_2 hold the formation and land at its end, and afterwards
-    px4_1 itself says, on its own link, that it is disarmed. Until now the policy had been flown
-    against the built-in vehicle only."""
+    ports 14540+i, forwarding to the supervisor's ports) and drops 20 % of every link's datagrams
+    both ways from the start: the link-quality policy warns for every vehicle and lands none of
+    them for it. Mid-formation px4_1's link turns dead-ish (90 % both ways): the policy takes
+    px4_1 out and lands it (exit 1: not a clean flight), px4_0 and px4_2 hold the formation on
+    their lossy links and land at its end, and afterwards px4_1 itself says, on its own link, that
+    it is disarmed."""
     forward = free_udp_port_block(3)
     text = CONFIG.read_text().replace("duration_s = 60.0", "duration_s = 30.0")
     for i in range(3):
@@ -292,32 +297,41 @@ def test_a_dead_ish_link_lands_that_real_px4_by_the_link_quality_policy_and_the_
         text = text.replace(f'url = "udpin://0.0.0.0:{14540 + i}"', f'url = "udpin://127.0.0.1:{forward + i}"')
     config = tmp_path / "impaired.toml"
     config.write_text(text)
-    proxy = ImpairmentProxy(3, 14540, forward, seed=5).start()
+    lossy = Impairment(loss=0.2)
+    proxy = ImpairmentProxy(3, 14540, forward, to_supervisor=lossy, seed=5).start()
     try:
         run_dir = tmp_path / "run"
         child = fly(run_dir, config)
         _wait_for_formation(run_dir, child, LINK_LOSS_AFTER_S)
-        proxy.set(Impairment(loss=0.9), links=[1])
+        proxy.set_link(1, Impairment(loss=0.9))
         code = _finish(child)
-        dropped = proxy.counters()[1]
+        dropped = proxy.counters()
     finally:
         proxy.close()
     summary = json.loads((run_dir / "run.json").read_text())
     vehicles, quality = summary["vehicles"], summary["link_quality"]["vehicles"]
-    assert vehicles["px4_1"]["role"] in ("landing", "landed", "lost"), vehicles["px4_1"]
+    for name in ("px4_0", "px4_1", "px4_2"):
+        assert any(f"link quality: {name}: link degraded" in event for event in summary["events"]), name
+    # PX4's own offboard-loss failsafe (no setpoint for COM_OF_LOSS_T = 1 s: position mode) often
+    # acts before one of the NAV_LANDs, sent every 0.5 s, gets through the 90 % loss (four flights
+    # in five): the supervisor then leaves px4_1 to PX4 (pilot), which lands it itself.
+    px4_1 = vehicles["px4_1"]
+    assert px4_1["role"] in ("landing", "landed", "lost") or (
+        px4_1["role"] == "pilot" and "while landing" in px4_1["reason"]), px4_1
     assert quality["px4_1"]["landed_by_policy"], quality["px4_1"]
     assert quality["px4_1"]["worst_window_loss_fraction"] >= 0.5, quality["px4_1"]
-    assert dropped["to_supervisor"]["dropped"] > 0 and dropped["to_vehicle"]["dropped"] > 0, dropped
     assert any("px4_1 landing: link quality: link lost" in event for event in summary["events"]), summary["events"]
-    for name in ("px4_0", "px4_2"):
+    for i, name in ((0, "px4_0"), (2, "px4_2")):
         assert (vehicles[name]["role"], vehicles[name]["armed"]) == ("landed", False), (name, vehicles[name])
-        assert not quality[name]["degraded"] and not quality[name]["landed_by_policy"], (name, quality[name])
+        assert not quality[name]["landed_by_policy"], (name, quality[name])
+        assert quality[name]["loss_fraction"] == pytest.approx(0.2, abs=0.03), (name, quality[name])
+        assert 0.6 * dropped[i]["to_supervisor"]["dropped"] <= quality[name]["lost"], (name, quality[name], dropped[i])
     assert code == 1, what_it_said(child)
     rows = [r for r in _rows(run_dir) if r["phase"] == "formation" and r["vehicle"] in ("px4_0", "px4_2")]
     end_s = float(rows[-1]["time_s"])
     last = [math.dist((0.0, 0.0, 0.0), (float(r["ex_m"]), float(r["ey_m"]), float(r["ez_m"])))
             for r in rows if float(r["time_s"]) >= end_s - 10.0]
-    assert max(last) < STEADY_ERROR_BOUND_M, max(last)
+    assert max(last) < LOSSY_STEADY_ERROR_BOUND_M, max(last)
     heartbeat = _last_heartbeat(14541, 2, 5.0)
     assert heartbeat is not None, "px4_1 sent no heartbeat after the flight"
     assert not heartbeat.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, heartbeat

@@ -433,7 +433,8 @@ class Sequencer:
             elif mode.mode is FlightMode.LAND or (track.returning and mode.mode is FlightMode.RETURN):
                 track.seen_land = True
             elif track.seen_land or mode.mode is not FlightMode.EXTERNAL:
-                self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing", now_s)
+                self._leave(i, Role.PILOT, f"mode changed to {mode.label} while landing, not by us (a pilot, a "
+                                           "ground station or its own failsafe)", now_s)
 
     def _watch_safety(self, now_s: float) -> None:
         """The config's safety limits on every commanded vehicle once it flies; crossing one
