@@ -8,7 +8,8 @@ Every other message is built by :data:`~ftf_offboard.sim.telemetry.BUILDERS` and
 before. :func:`telemetry_frames` gives a link's due messages as frames, which the endpoint sends
 several to a datagram, as PX4 does with its network buffer. :func:`fleet_telemetry_frames` does
 the same for many links whose due messages are the same (in lockstep, every vehicle's): each
-high-rate message is packed for all of them in one call of a
+high-rate message, and each 10 Hz one that reads only the snapshot (:data:`BATCH_BUILDERS`), is
+packed for all of them in one call of a
 :class:`~ftf_offboard.mavlink.batch_packer.BatchFramePacker`, from the snapshot's arrays. The
 frames are byte-for-byte those of packing the builders' messages with pymavlink
 (``tests/sim/test_wire.py``).
