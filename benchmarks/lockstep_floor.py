@@ -34,8 +34,7 @@ import statistics
 import time
 from multiprocessing.connection import Connection
 
-from pymavlink.dialects.v20 import common as mavlink2
-
+from benchmarks.e2e_grid import baseline_decode_s
 from ftf_offboard.aio import run as run_event_loop
 
 PERIOD_S = 0.02
@@ -46,17 +45,6 @@ ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, LOCAL_POSITION_NED and a share of the 
 SETPOINT_BYTES = 51
 """One SET_ATTITUDE_TARGET frame (MAVLink 2, trailing zeros trimmed)."""
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
-
-
-def baseline_decode_s(repeats: int = 20000) -> float:
-    """Cost of one pymavlink parse of one LOCAL_POSITION_NED frame, seconds."""
-    codec = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    frame = bytes(codec.local_position_ned_encode(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(codec))
-    parser = mavlink2.MAVLink(None)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        parser.parse_buffer(frame)
-    return (time.perf_counter() - start) / repeats
 
 
 def _bound_socket() -> socket.socket:
