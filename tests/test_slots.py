@@ -11,7 +11,12 @@ from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from ftf_offboard.formation import grid_offsets
-from ftf_offboard.slots import assign_slots, closest_pair, nearest_separation, slot_points
+from ftf_offboard.slots import (
+    assign_slots,
+    closest_pair,
+    nearest_separation,
+    slot_points,
+)
 
 
 def _segments_min_distance(starts: np.ndarray, ends: np.ndarray, samples: int = 201) -> float:
