@@ -201,19 +201,19 @@ def test_a_starved_supervisor_still_flies_the_formation_on_real_px4(px4_fleet: P
     assert worst[tau >= tau[-1] - 10.0].max() < STARVED_STEADY_ERROR_BOUND_M, worst[tau >= tau[-1] - 10.0].max()
 
 
-def _heartbeat_modes(port: int, seconds: float) -> list[int]:
-    """PX4 custom main modes seen on the offboard port ``port`` for ``seconds``."""
+def _heartbeats(port: int, system_id: int, seconds: float) -> list[Any]:
+    """The PX4 HEARTBEATs of ``system_id`` heard on the offboard port ``port`` for ``seconds``."""
     link = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
-    modes: list[int] = []
+    heartbeats: list[Any] = []
     deadline = time.monotonic() + seconds
     try:
         while time.monotonic() < deadline:
             message = link.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            if message is not None and message.get_srcSystem() == 1 and message.autopilot == 12:
-                modes.append((message.custom_mode >> 16) & 0xFF)
+            if message is not None and message.get_srcSystem() == system_id and message.autopilot == 12:
+                heartbeats.append(message)
     finally:
         link.close()
-    return modes
+    return heartbeats
 
 
 def test_sigint_lands_all_and_a_killed_supervisor_leaves_px4_to_its_failsafe(px4_fleet: Path, tmp_path: Path) -> None:
@@ -232,7 +232,7 @@ def test_sigint_lands_all_and_a_killed_supervisor_leaves_px4_to_its_failsafe(px4
     _wait_for_formation(killed_dir, child, 2.0)
     os.killpg(child.pid, signal.SIGKILL)
     child.wait()
-    modes = _heartbeat_modes(14540, 6.0)
+    modes = [(heartbeat.custom_mode >> 16) & 0xFF for heartbeat in _heartbeats(14540, 1, 6.0)]
     assert modes, "no heartbeat from PX4 after the supervisor was killed"
     assert modes[-1] != PX4_OFFBOARD_MAIN_MODE, modes
 
@@ -256,21 +256,6 @@ def test_a_mode_change_by_another_client_is_respected(px4_fleet: Path, tmp_path:
     roles = {name: v["role"] for name, v in summary["vehicles"].items()}
     assert roles["px4_1"] == "pilot", roles
     assert roles["px4_0"] == "landed" and roles["px4_2"] == "landed", roles
-
-
-def _last_heartbeat(port: int, system_id: int, seconds: float) -> Any:
-    """The last autopilot HEARTBEAT of ``system_id`` heard on the offboard port ``port`` within ``seconds``."""
-    link = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
-    last = None
-    deadline = time.monotonic() + seconds
-    try:
-        while time.monotonic() < deadline:
-            message = link.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            if message is not None and message.get_srcSystem() == system_id and message.autopilot == 12:
-                last = message
-    finally:
-        link.close()
-    return last
 
 
 LINK_LOSS_AFTER_S = 8.0
@@ -332,9 +317,9 @@ def test_a_lossy_network_is_reported_and_a_dead_ish_link_lands_that_real_px4_by_
     last = [math.dist((0.0, 0.0, 0.0), (float(r["ex_m"]), float(r["ey_m"]), float(r["ez_m"])))
             for r in rows if float(r["time_s"]) >= end_s - 10.0]
     assert max(last) < LOSSY_STEADY_ERROR_BOUND_M, max(last)
-    heartbeat = _last_heartbeat(14541, 2, 5.0)
-    assert heartbeat is not None, "px4_1 sent no heartbeat after the flight"
-    assert not heartbeat.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, heartbeat
+    heartbeats = _heartbeats(14541, 2, 5.0)
+    assert heartbeats, "px4_1 sent no heartbeat after the flight"
+    assert not heartbeats[-1].base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, heartbeats[-1]
 
 
 AGENT_NAMES = ("px4_0", "px4_1", "px4_2")
