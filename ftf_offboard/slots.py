@@ -19,7 +19,8 @@ for scipy's k-d tree, measured here).
 Both were scipy's (``linear_sum_assignment`` and a k-d tree) until 2026-12-25: importing
 ``scipy.optimize`` and ``scipy.spatial`` took 0.54 s of every ``fly``, ``agent`` and ``demo``
 start, half of ``fly``'s start-up. The kernels are compiled once per machine (``cache=True``) and
-loaded by :func:`warm_up`, which the sequencer calls before it connects, so no tick waits on them.
+loaded by :func:`warm_up`, which ``Flight.run`` calls before any socket opens, so neither a tick
+nor a vehicle's first samples (waiting in a socket) wait on them.
 """
 
 from __future__ import annotations
