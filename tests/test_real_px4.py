@@ -312,11 +312,8 @@ def test_a_lossy_network_is_reported_and_a_dead_ish_link_lands_that_real_px4_by_
         assert quality[name]["loss_fraction"] == pytest.approx(0.2, abs=0.03), (name, quality[name])
         assert 0.6 * dropped[i]["to_supervisor"]["dropped"] <= quality[name]["lost"], (name, quality[name], dropped[i])
     assert code == 1, what_it_said(child)
-    rows = [r for r in _rows(run_dir) if r["phase"] == "formation" and r["vehicle"] in ("px4_0", "px4_2")]
-    end_s = float(rows[-1]["time_s"])
-    last = [math.dist((0.0, 0.0, 0.0), (float(r["ex_m"]), float(r["ey_m"]), float(r["ez_m"])))
-            for r in rows if float(r["time_s"]) >= end_s - 10.0]
-    assert max(last) < LOSSY_STEADY_ERROR_BOUND_M, max(last)
+    last_error_m = _last_seconds_error_m(run_dir, 10.0)  # px4_0 and px4_2: px4_1 is no longer commanded
+    assert last_error_m < LOSSY_STEADY_ERROR_BOUND_M, last_error_m
     heartbeats = _heartbeats(14541, 2, 5.0)
     assert heartbeats, "px4_1 sent no heartbeat after the flight"
     assert not heartbeats[-1].base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, heartbeats[-1]
