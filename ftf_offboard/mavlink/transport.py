@@ -43,9 +43,10 @@ Address = tuple[str, int]
 MessageHandler = Callable[[Any, Address], None]
 FrameHandler = Callable[[bytes, bool], None]
 """Called with each raw frame and True for incoming, False for outgoing (for .tlog writers)."""
-RawHandler = Callable[[bytes, int, Address], None]
-"""Called instead of the message handler with a checked unsigned frame, its message id and the
-sender, for the ids the endpoint was given (:meth:`MavlinkEndpoint.take_raw`)."""
+RawHandler = Callable[[list[bytes], list[int], Address], None]
+"""Called instead of the message handler with checked unsigned frames, their message ids and the
+sender, for the ids the endpoint was given (:meth:`MavlinkEndpoint.take_raw`): a whole datagram's
+frames in one call when they are all of those ids, else each such frame on its own."""
 
 SIGNING_EPOCH_UNIX_S = 1_420_070_400
 """MAVLink 2 signing timestamps count 10 µs units from 2015-01-01T00:00:00Z."""
@@ -300,7 +301,8 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
 
     def take_raw(self, message_ids: Collection[int], handler: RawHandler) -> None:
         """From now on hand unsigned frames of ``message_ids`` to ``handler`` as checked bytes
-        instead of building message objects (the supervisor's hot receive path)."""
+        instead of building message objects (the supervisor's hot receive path): a datagram
+        whose frames are all of those ids in one call."""
         self._raw_ids = frozenset(message_ids)
         self._on_raw = handler
 
@@ -308,19 +310,27 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         """Deliver a datagram's checked unsigned frames (their message ids ``ids``)."""
         self.counters.messages_received += len(frames)
         raw_ids, on_frame = self._raw_ids, self._on_frame
-        for frame, message_id in zip(frames, ids):
-            if on_frame is not None:
-                on_frame(frame, True)
-            if message_id in raw_ids:
-                try:
-                    self._on_raw(frame, message_id, addr)  # type: ignore[misc]
-                except Exception as error:  # noqa: BLE001
-                    self.counters.handler_errors += 1
-                    log.warning("message %d from %s:%d: handler failed: %s: %s", message_id, addr[0], addr[1],
-                                type(error).__name__, error)
-            else:
-                self._deliver(decode_valid_unsigned(frame, message_id), addr)
+        if on_frame is None and raw_ids.issuperset(ids):
+            self._deliver_raw(frames, ids, addr)
+        else:
+            for frame, message_id in zip(frames, ids):
+                if on_frame is not None:
+                    on_frame(frame, True)
+                if message_id in raw_ids:
+                    self._deliver_raw([frame], [message_id], addr)
+                else:
+                    self._deliver(decode_valid_unsigned(frame, message_id), addr)
         self._remember_peer(addr)
+
+    def _deliver_raw(self, frames: list[bytes], ids: list[int], addr: Address) -> None:
+        """Hand checked frames to the raw handler; one that raises is counted and logged in one
+        line, and the link carries on."""
+        try:
+            self._on_raw(frames, ids, addr)  # type: ignore[misc]
+        except Exception as error:  # noqa: BLE001 - bad bytes or a handler's bug never stop the link
+            self.counters.handler_errors += 1
+            log.warning("message %d from %s:%d: handler failed: %s: %s", ids[0], addr[0], addr[1],
+                        type(error).__name__, error)
 
     def _deliver(self, message: Any, addr: Address) -> None:
         """Hand one message to the handler; a handler that raises is counted and logged in one

@@ -312,8 +312,11 @@ class Swarm:
 
         # The setpoint stream, every period of every vehicle, is read from its bytes (unsigned
         # links; a signed one, or a signing link later, takes the message path).
-        endpoint.take_raw((_MSG_SET_ATTITUDE_TARGET,),
-                          lambda frame, message_id, addr: vehicle.attitude_target_frame(frame))
+        def take_setpoints(frames: list[bytes], message_ids: list[int], addr: Address) -> None:
+            for frame in frames:
+                vehicle.attitude_target_frame(frame)
+
+        endpoint.take_raw((_MSG_SET_ATTITUDE_TARGET,), take_setpoints)
         self._endpoints.append(endpoint)
         link = Link(endpoint, StreamSchedule(rates, self.clock.now_us), self.options.pack_datagrams)
         holder.append(link)

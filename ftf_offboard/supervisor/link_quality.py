@@ -136,6 +136,15 @@ class VehicleSequences:
             counter = self.components[component] = SequenceCounter()
         counter.observe(sequence)
 
+    def observe_frames(self, component: int, frames: list[bytes]) -> None:
+        """:meth:`observe` for each of one component's MAVLink 2 frames, in order."""
+        counter = self.components.get(component)
+        if counter is None:
+            counter = self.components[component] = SequenceCounter()
+        observe = counter.observe
+        for frame in frames:
+            observe(frame[4])
+
     def totals(self) -> tuple[int, int]:
         """(received, lost) over every component."""
         received = lost = 0

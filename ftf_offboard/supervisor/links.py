@@ -179,8 +179,8 @@ class Links:
         except UsageError as error:
             raise UsageError(f"vehicle {vehicle.name!r}: url {vehicle.url!r}: {error}") from None
         if self.raw_receive:
-            endpoint.take_raw(RAW_MESSAGE_IDS, lambda frame, message_id, address: self._deliver_frame(
-                endpoint_index, frame, message_id, address))
+            endpoint.take_raw(RAW_MESSAGE_IDS, lambda frames, message_ids, address: self._deliver_frames(
+                endpoint_index, frames, message_ids, address))
         return endpoint
 
     def _deliver(self, endpoint_index: int, message: Any, address: Address) -> None:
@@ -203,6 +203,31 @@ class Links:
             route.tlog.write(bytes(message.get_msgbuf()))
         assert self._state is not None
         self._state.handle(vehicle, message, component)
+
+    def _deliver_frames(self, endpoint_index: int, frames: list[bytes], message_ids: list[int],
+                        address: Address) -> None:
+        """:meth:`_deliver_frame` for a datagram's checked unsigned frames of the streamed telemetry.
+
+        A datagram from one sender (one system and component id, as PX4 and the built-in
+        vehicle pack them) of a vehicle already heard from its own address, without a
+        HEARTBEAT, is routed once: its sequence numbers counted, one ``.tlog`` write with one
+        timestamp (its frames arrived together), its frames folded into the state together.
+        Anything else (several senders, a heartbeat, a vehicle not yet heard, another
+        address) is taken frame by frame, where each is counted or dropped on its own."""
+        first = frames[0]
+        system_id, component = first[5], first[6]
+        vehicle = self._by_endpoint_sysid.get((endpoint_index, system_id))
+        route = self._routes[vehicle] if vehicle is not None else None
+        if (route is None or not route.heard or address != route.source or _MSG_HEARTBEAT in message_ids
+                or any(frame[5] != system_id or frame[6] != component for frame in frames)):
+            for frame, message_id in zip(frames, message_ids):
+                self._deliver_frame(endpoint_index, frame, message_id, address)
+            return
+        route.sequences.observe_frames(component, frames)
+        if route.tlog is not None:
+            route.tlog.write_frames(frames)
+        assert self._state is not None
+        self._state.handle_frames(vehicle, frames, message_ids, component)  # type: ignore[arg-type]
 
     def _deliver_frame(self, endpoint_index: int, frame: bytes, message_id: int, address: Address) -> None:
         """:meth:`_deliver` for a checked unsigned frame of the streamed telemetry, from its bytes."""

@@ -84,6 +84,12 @@ class TlogWriter:
         self._file.write((stamp or tlog_stamp()) + frame)
         self._flusher.maybe_flush()
 
+    def write_frames(self, frames: list[bytes]) -> None:
+        """Append ``frames`` (one datagram's) in one write, each stamped with the current wall time."""
+        stamp = tlog_stamp()
+        self._file.write(stamp + stamp.join(frames))
+        self._flusher.maybe_flush()
+
     def close(self) -> None:
         """Flush and close."""
         self._file.close()

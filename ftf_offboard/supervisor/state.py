@@ -181,9 +181,11 @@ class FleetState:
         m: Any = message
         message_id = m.get_msgId()
         if message_id == MSG_ATTITUDE:
-            self._attitude(vehicle, m.time_boot_ms, m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
+            if self._attitude(vehicle, m.time_boot_ms, m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed):
+                self._sampled(vehicle)
         elif message_id == MSG_LOCAL_POSITION_NED:
-            self._local_position(vehicle, m.time_boot_ms, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+            if self._local_position(vehicle, m.time_boot_ms, m.x, m.y, m.z, m.vx, m.vy, m.vz):
+                self._sampled(vehicle)
         elif message_id == MSG_HEARTBEAT:
             self._heartbeat(vehicle, component, m.base_mode, m.custom_mode)
         elif message_id == MSG_GLOBAL_POSITION_INT:
@@ -214,27 +216,38 @@ class FleetState:
     def handle_frame(self, vehicle: int, frame: bytes, message_id: int, component: int) -> None:
         """:meth:`handle` for a checked unsigned frame of one of :data:`RAW_MESSAGE_IDS`, read
         straight from its bytes (no message object): the same cache updates, the same rejections."""
-        self.messages[vehicle] += 1
-        unpacker = _RAW_UNPACKERS.get(message_id)
-        if unpacker is None:
-            return
-        values = unpacker.unpack_from(padded_payload(frame, unpacker.size))
-        if message_id == MSG_ATTITUDE:
-            self._attitude(vehicle, *values)
-        elif message_id == MSG_LOCAL_POSITION_NED:
-            self._local_position(vehicle, *values)
-        elif message_id == MSG_HEARTBEAT:
-            custom_mode, _, _, base_mode, _, _ = values
-            self._heartbeat(vehicle, component, base_mode, custom_mode)
-        elif message_id == MSG_GLOBAL_POSITION_INT:
-            self._global_position(vehicle, values[1], values[2], values[3])
-        elif message_id == MSG_EXTENDED_SYS_STATE:
-            self.landed_state[vehicle] = values[1]
-        elif message_id == MSG_SYS_STATUS:
-            self._battery(vehicle, values[12])
+        self.handle_frames(vehicle, [frame], [message_id], component)
+
+    def handle_frames(self, vehicle: int, frames: list[bytes], message_ids: list[int], component: int) -> None:
+        """:meth:`handle_frame` for one datagram's frames from ``vehicle`` in order; the clock
+        hears of the vehicle's newest complete sample once, after the last frame (they arrived
+        together)."""
+        self.messages[vehicle] += len(frames)
+        sampled = False
+        for frame, message_id in zip(frames, message_ids):
+            unpacker = _RAW_UNPACKERS.get(message_id)
+            if unpacker is None:
+                continue
+            values = unpacker.unpack_from(padded_payload(frame, unpacker.size))
+            if message_id == MSG_ATTITUDE:
+                sampled = self._attitude(vehicle, *values) or sampled
+            elif message_id == MSG_LOCAL_POSITION_NED:
+                sampled = self._local_position(vehicle, *values) or sampled
+            elif message_id == MSG_HEARTBEAT:
+                custom_mode, _, _, base_mode, _, _ = values
+                self._heartbeat(vehicle, component, base_mode, custom_mode)
+            elif message_id == MSG_GLOBAL_POSITION_INT:
+                self._global_position(vehicle, values[1], values[2], values[3])
+            elif message_id == MSG_EXTENDED_SYS_STATE:
+                self.landed_state[vehicle] = values[1]
+            elif message_id == MSG_SYS_STATUS:
+                self._battery(vehicle, values[12])
+        if sampled:
+            self._sampled(vehicle)
 
     def _attitude(self, vehicle: int, time_boot_ms: int, roll: float, pitch: float, yaw: float, p: float, q: float,
-                  r: float) -> None:
+                  r: float) -> bool:
+        """Cache an ATTITUDE sample, or count why it is refused; True when cached."""
         time_s = time_boot_ms / _MS_PER_S
         previous_s = self.attitude_time_s[vehicle]
         # One chain of comparisons is the fast path (NaN fails every one of them); the
@@ -247,14 +260,15 @@ class FleetState:
                       or self._time_problem(previous_s, time_s))
             if reason is not None:  # None: the first sample (no previous time)
                 self._reject(vehicle, reason, "ATTITUDE")
-                return
+                return False
         self.euler_ned[vehicle] = (roll, pitch, yaw)
         self.rates_frd[vehicle] = (p, q, r)
         self.attitude_time_s[vehicle] = time_s
-        self._sampled(vehicle)
+        return True
 
     def _local_position(self, vehicle: int, time_boot_ms: int, x: float, y: float, z: float, vx: float, vy: float,
-                        vz: float) -> None:
+                        vz: float) -> bool:
+        """Cache a LOCAL_POSITION_NED sample, or count why it is refused; True when cached."""
         time_s = time_boot_ms / _MS_PER_S
         previous_s = self.position_time_s[vehicle]
         reason = None
@@ -271,12 +285,12 @@ class FleetState:
                 reason = "position_jump"
         if reason is not None:
             self._reject(vehicle, reason, "LOCAL_POSITION_NED")
-            return
+            return False
         self._last_position[vehicle] = (x, y, z)
         self.position_ned[vehicle] = (x, y, z)
         self.velocity_ned[vehicle] = (vx, vy, vz)
         self.position_time_s[vehicle] = time_s
-        self._sampled(vehicle)
+        return True
 
     def _heartbeat(self, vehicle: int, component: int, base_mode: int, custom_mode: int) -> None:
         if component == 1:

@@ -45,6 +45,11 @@ def _frames(rng: np.random.Generator) -> list[list[bytes]]:
         datagrams.append([pack(s, codecs[s].heartbeat_encode(2, 12, base, Px4Mode.OFFBOARD.custom_mode, 4))])
     gcs = mavlink.MAVLink(None, srcSystem=2, srcComponent=190)
     datagrams.append([bytes(gcs.heartbeat_encode(6, 8, 0, 0, 4).pack(gcs))])
+    # Two senders in one datagram, and a heartbeat with telemetry: taken frame by frame.
+    datagrams.append([pack(1, codecs[1].attitude_encode(10, 0.2, 0.0, 0.0, 0, 0, 0)),
+                      pack(2, codecs[2].attitude_encode(10, 0.3, 0.0, 0.0, 0, 0, 0))])
+    datagrams.append([pack(3, codecs[3].heartbeat_encode(2, 12, base, Px4Mode.OFFBOARD.custom_mode, 4)),
+                      pack(3, codecs[3].attitude_encode(10, 0.4, 0.0, 0.0, 0, 0, 0))])
     for k in range(1, 40):
         for s in SYSTEM_IDS:
             time_ms = 20 * k
@@ -117,27 +122,48 @@ async def _receive(raw: bool, tmp: Path, datagrams: list[list[bytes]]) -> dict[s
     logs.close()
     sender.close()
     spoofer.close()
-    result["tlogs"] = {v.name: _tlog_frames(tmp / ("raw" if raw else "objects") / f"{v.name}.tlog") for v in vehicles}
+    records = {v.name: _tlog_records(tmp / ("raw" if raw else "objects") / f"{v.name}.tlog") for v in vehicles}
+    result["tlogs"] = {name: [frame for _, frame in rows] for name, rows in records.items()}
+    result["stamps"] = {name: [stamp for stamp, _ in rows] for name, rows in records.items()}
     return result
 
 
-def _tlog_frames(path: Path) -> list[bytes]:
+def _tlog_records(path: Path) -> list[tuple[bytes, bytes]]:
+    """A .tlog's records: (timestamp, frame)."""
     data = path.read_bytes()
-    frames, start = [], 0
+    records, start = [], 0
     while start < len(data):
         length = data[start + 9]
-        frames.append(data[start + 8 : start + 8 + 12 + length])
+        records.append((data[start : start + 8], data[start + 8 : start + 8 + 12 + length]))
         start += 8 + 12 + length
-    return frames
+    return records
+
+
+def _stamped_together(stamps: list[bytes], frames: list[bytes], datagram: list[bytes]) -> bool:
+    """True when ``datagram``'s frames are in the .tlog as consecutive records with one timestamp."""
+    for start in range(len(frames) - len(datagram) + 1):
+        if frames[start : start + len(datagram)] == datagram:
+            return len(set(stamps[start : start + len(datagram)])) == 1
+    return False
 
 
 def test_bytes_path_folds_telemetry_exactly_like_message_objects(tmp_path: Path) -> None:
     datagrams = _frames(np.random.default_rng(11))
     reference = asyncio.run(_receive(False, tmp_path, datagrams))
     fast = asyncio.run(_receive(True, tmp_path, datagrams))
-    assert reference["arrays"]["heartbeats"].tolist() == [1, 1, 1], "the reference heard every vehicle"
+    assert reference["arrays"]["heartbeats"].tolist() == [1, 1, 2], "the reference heard every vehicle"
     assert all(sum(r.values()) > 0 for r in reference["rejected"]), "every vehicle had a sample refused"
     for name, array in reference["arrays"].items():
         np.testing.assert_array_equal(fast["arrays"][name], array, err_msg=name)
     for key in ("times", "modes", "rejected", "events", "counters", "sequences", "tlogs"):
         assert fast[key] == reference[key], key
+
+
+def test_a_datagram_of_one_heard_vehicles_telemetry_is_taken_whole(tmp_path: Path) -> None:
+    """Its frames share one .tlog timestamp (they were routed and written together), while a
+    datagram with a STATUSTEXT (decoded into an object) is still in the log frame by frame."""
+    datagrams = _frames(np.random.default_rng(12))
+    fast = asyncio.run(_receive(True, tmp_path, datagrams))
+    whole = [d for d in datagrams[10:] if len(d) == 7 and d[0][5] == 1]
+    assert len(whole) >= 10
+    assert all(_stamped_together(fast["stamps"]["v1"], fast["tlogs"]["v1"], d) for d in whole)
