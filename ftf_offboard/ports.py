@@ -9,6 +9,7 @@ from __future__ import annotations
 import random
 import socket
 from collections.abc import Sequence
+from pathlib import Path
 
 from ftf_offboard.errors import UsageError
 
@@ -17,9 +18,28 @@ PX4_FIXED_PORTS = range(14540, 14551)
 """PX4 SITL's offboard API ports 14540–14549 and the ground-station port 14550."""
 GCS_PORT = 14550
 """PX4 SITL's ground-station link: every instance streams to it, QGroundControl and MAVProxy listen there."""
-_SEARCH_RANGE = (20000, 60000)
-"""Where blocks are drawn from: above the registered well-known services, below the kernel's
-usual ephemeral range."""
+_SEARCH_LOW = 20000
+"""Blocks start above the registered well-known services."""
+_SEARCH_HIGH = 32768
+"""Blocks end below the kernel's ephemeral range (Linux's default starts here), where any socket
+bound to port 0 may take a port between our check and its use: drawn up to 60000, 68 % of the
+blocks lay in it, and a test once found its checked port taken by the time it listened."""
+_EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+_MIN_SEARCH_PORTS = 4096
+"""A kernel whose ephemeral range starts lower than this above :data:`_SEARCH_LOW` leaves too
+few ports below it; blocks are then drawn up to :data:`_SEARCH_HIGH` anyway."""
+
+
+def _search_range() -> tuple[int, int]:
+    """Where blocks are drawn from: above the well-known services, below this kernel's ephemeral
+    ports (read from /proc where there is one)."""
+    try:
+        ephemeral_low = int(_EPHEMERAL_RANGE_FILE.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return _SEARCH_LOW, _SEARCH_HIGH
+    if ephemeral_low - _SEARCH_LOW < _MIN_SEARCH_PORTS:
+        return _SEARCH_LOW, _SEARCH_HIGH
+    return _SEARCH_LOW, ephemeral_low
 
 
 def _block_is_free(ports: range, host: str) -> bool:
@@ -45,7 +65,7 @@ def free_udp_port_block(count: int = 1, avoid: Sequence[int] = (), host: str = L
     found after 200 draws.
     """
     rng = random.Random()
-    low, high = _SEARCH_RANGE
+    low, high = _search_range()
     for _ in range(200):
         base = rng.randrange(low, high - count)
         ports = range(base, base + count)

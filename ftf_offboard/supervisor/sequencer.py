@@ -415,7 +415,7 @@ class Sequencer:
             if track.role not in (Role.COMMANDED, Role.LANDING):
                 continue
             if ages[i] > timeout:
-                rejected = {k: v for k, v in self.state.rejected[i].items() if v}
+                rejected = self.state.rejected_of(i)
                 kinds = ", ".join(f"{kind.replace('_', ' ')} {count}" for kind, count in rejected.items())
                 why = f"; {sum(rejected.values())} implausible samples rejected ({kinds})" if rejected else ""
                 self._leave(i, Role.LOST, f"telemetry {ages[i]:.2f} s old (> {timeout:g} s){why}", now_s)

@@ -14,7 +14,7 @@ Implausible telemetry never reaches the cache (:meth:`FleetState.handle`): a LOC
 or ATTITUDE with a non-finite or out-of-range field, a time that goes backwards or jumps
 forward by more than :data:`MAX_TIME_JUMP_S`, or a position that moved faster than
 :data:`MAX_PLAUSIBLE_SPEED_MPS` since the last accepted sample is dropped and counted in
-:attr:`FleetState.rejected`. A dropped sample does not refresh the vehicle's link age, so a
+:meth:`FleetState.rejected_counts`. A dropped sample does not refresh the vehicle's link age, so a
 vehicle that keeps sending such samples goes stale and leaves the formation (``lost``).
 """
 
@@ -32,6 +32,7 @@ import numpy as np
 from ftf_offboard import frames
 from ftf_offboard.frames import GeodeticOrigin
 from ftf_offboard.mavlink.codec import padded_payload
+from ftf_offboard.supervisor import telemetry_fold as fold
 from ftf_offboard.supervisor.autopilot import Autopilot, VehicleMode
 from ftf_offboard.supervisor.clock import Clock
 from ftf_offboard.supervisor.status_texts import StatusTexts
@@ -96,7 +97,11 @@ MAX_RATE_RADPS = 100.0
 """Bound on ATTITUDE's body rates, rad/s (flips peak near 20 rad/s)."""
 _A, _W, _P, _V = MAX_ANGLE_RAD, MAX_RATE_RADPS, MAX_POSITION_M, MAX_PLAUSIBLE_SPEED_MPS
 REJECTION_REASONS = ("non_finite", "out_of_range", "time_backwards", "time_jump", "position_jump")
-"""Why a telemetry sample was dropped (counted per vehicle in :attr:`FleetState.rejected`)."""
+"""Why a telemetry sample was dropped (counted per vehicle: :meth:`FleetState.rejected_counts`)."""
+_REASON_INDEX = {reason: index for index, reason in enumerate(REJECTION_REASONS)}
+_FOLD_LIMITS = np.array([MAX_ANGLE_RAD, MAX_RATE_RADPS, MAX_POSITION_M, MAX_PLAUSIBLE_SPEED_MPS,
+                         POSITION_JUMP_SLACK_M, MAX_TIME_JUMP_S])
+""":func:`~ftf_offboard.supervisor.telemetry_fold.fold_datagram`'s ``limits``, in its order."""
 
 
 def _all_finite_within(values: tuple[float, ...], bound: float) -> str | None:
@@ -143,21 +148,31 @@ class FleetState:
         self.autopilots = list(autopilots)
         self.clock = clock
         self.origin = origin
-        self.position_ned = np.zeros((n, 3))
-        self.velocity_ned = np.zeros((n, 3))
-        self.euler_ned = np.zeros((n, 3))
-        self.rates_frd = np.zeros((n, 3))
-        self.position_time_s = [-math.inf] * n
-        """Vehicle time of each latest LOCAL_POSITION_NED, s (plain lists: touched per message)."""
-        self.attitude_time_s = [-math.inf] * n
+        self._floats = np.zeros((n, fold.FLOAT_COLUMNS))
+        """The latest samples, one row per vehicle (:mod:`~ftf_offboard.supervisor.telemetry_fold`'s
+        layout); the attributes below are views of it."""
+        self._ints = np.zeros((n, fold.INT_COLUMNS), dtype=np.int64)
+        self.position_ned = self._floats[:, fold.POSITION : fold.POSITION + 3]
+        self.velocity_ned = self._floats[:, fold.VELOCITY : fold.VELOCITY + 3]
+        self.euler_ned = self._floats[:, fold.EULER : fold.EULER + 3]
+        self.rates_frd = self._floats[:, fold.RATES : fold.RATES + 3]
+        self._last_position = self._floats[:, fold.LAST_POSITION : fold.LAST_POSITION + 3]
+        """The last accepted position of each vehicle, NED m (the jump check's reference)."""
+        self.position_time_s = self._floats[:, fold.POSITION_TIME]
+        """Vehicle time of each latest LOCAL_POSITION_NED, s (−inf before the first)."""
+        self.attitude_time_s = self._floats[:, fold.ATTITUDE_TIME]
+        self.position_time_s[:] = -math.inf
+        self.attitude_time_s[:] = -math.inf
         self.sample_clock_s = np.full(n, -np.inf)
         """Clock time of each vehicle's latest complete sample (for link age)."""
         self.modes: list[VehicleMode | None] = [None] * n
         self.heartbeats = np.zeros(n, dtype=np.int64)
-        self.landed_state = np.zeros(n, dtype=np.int64)
-        self.battery_pct = np.full(n, np.nan)
+        self.landed_state = self._ints[:, fold.LANDED_STATE]
+        self.battery_pct = self._floats[:, fold.BATTERY_PCT]
+        self.battery_pct[:] = np.nan
         """Remaining battery of the latest SYS_STATUS, % (NaN: unknown, or the vehicle says −1)."""
-        self.global_position = np.full((n, 3), np.nan)
+        self.global_position = self._floats[:, fold.GLOBAL_POSITION : fold.GLOBAL_POSITION + 3]
+        self.global_position[:] = np.nan
         """lat (deg), lon (deg), alt AMSL (m) of the latest GLOBAL_POSITION_INT."""
         self.origin_enu = np.zeros((n, 3))
         self.origin_known = np.zeros(n, dtype=bool)
@@ -168,12 +183,13 @@ class FleetState:
         self.origin_frozen = np.zeros(n, dtype=bool)
         self.origin_frozen[:] = self.origin_known
         self.events = [VehicleEvents() for _ in range(n)]
-        self.messages = np.zeros(n, dtype=np.int64)
-        self.rejected: list[dict[str, int]] = [dict.fromkeys(REJECTION_REASONS, 0) for _ in range(n)]
+        self.messages = self._ints[:, fold.MESSAGES]
+        self._rejections = self._ints[:, fold.REJECTIONS : fold.REJECTIONS + len(REJECTION_REASONS)]
+        """Per vehicle, telemetry samples dropped as implausible, by reason (REJECTION_REASONS order)."""
         self.status_texts = [StatusTexts() for _ in range(n)]
         """Per vehicle, its STATUSTEXT chunks being joined and its rate limit (on the monotonic clock)."""
-        self._last_position: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)] * n
-        """Per vehicle, telemetry samples dropped as implausible, by reason."""
+        self._firsts = np.zeros(fold.MAX_FIRSTS, dtype=np.int64)
+        fold.load_kernel()
 
     def handle(self, vehicle: int, message: object, component: int) -> None:
         """Fold one message from ``vehicle`` (component ``component``) into the cache."""
@@ -222,6 +238,9 @@ class FleetState:
         """:meth:`handle_frame` for one datagram's frames from ``vehicle`` in order; the clock
         hears of the vehicle's newest complete sample once, after the last frame (they arrived
         together)."""
+        if MSG_HEARTBEAT not in message_ids and (self.origin_frozen[vehicle] or MSG_GLOBAL_POSITION_INT not in message_ids):
+            self._fold(vehicle, frames[0] if len(frames) == 1 else b"".join(frames))
+            return
         self.messages[vehicle] += len(frames)
         sampled = False
         for frame, message_id in zip(frames, message_ids):
@@ -243,6 +262,18 @@ class FleetState:
             elif message_id == MSG_SYS_STATUS:
                 self._battery(vehicle, values[12])
         if sampled:
+            self._sampled(vehicle)
+
+    def _fold(self, vehicle: int, datagram: bytes) -> None:
+        """The compiled fold of one vehicle's frames (:mod:`~ftf_offboard.supervisor.telemetry_fold`):
+        the same updates and rejections as the frame-by-frame fold below, without the origin
+        measurement (the caller sends a global position there while the origin may still move)."""
+        answer = fold.fold_datagram(np.frombuffer(datagram, np.uint8), vehicle, self._floats, self._ints,
+                                    self._firsts, _FOLD_LIMITS)
+        if answer >> fold.FIRSTS_SHIFT:
+            for code in self._firsts[: answer >> fold.FIRSTS_SHIFT].tolist():
+                self._note_rejection(vehicle, REJECTION_REASONS[code % 8], fold.REJECTED_KINDS[code // 8])
+        if answer & fold.SAMPLED:
             self._sampled(vehicle)
 
     def _attitude(self, vehicle: int, time_boot_ms: int, roll: float, pitch: float, yaw: float, p: float, q: float,
@@ -317,19 +348,29 @@ class FleetState:
 
     def _reject(self, vehicle: int, reason: str, what: str) -> None:
         """Count a dropped sample; note the first of each kind for the flight's events."""
-        counts = self.rejected[vehicle]
-        counts[reason] += 1
-        if counts[reason] == 1 and reason != "time_backwards":
-            self.events[vehicle].notes.append(f"{what} rejected ({reason.replace('_', ' ')}); "
-                                              "such samples are dropped and counted in run.json")
+        counts = self._rejections[vehicle]
+        index = _REASON_INDEX[reason]
+        counts[index] += 1
+        if counts[index] == 1 and reason != "time_backwards":
+            self._note_rejection(vehicle, reason, what)
+
+    def _note_rejection(self, vehicle: int, reason: str, what: str) -> None:
+        """The event for a vehicle's first sample dropped for ``reason``."""
+        self.events[vehicle].notes.append(f"{what} rejected ({reason.replace('_', ' ')}); "
+                                          "such samples are dropped and counted in run.json")
 
     def rejected_counts(self) -> list[dict[str, int]]:
         """Per vehicle, the non-zero rejection counts by reason (for run.json)."""
-        return [{k: v for k, v in counts.items() if v} for counts in self.rejected]
+        return [self.rejected_of(vehicle) for vehicle in range(self.count)]
+
+    def rejected_of(self, vehicle: int) -> dict[str, int]:
+        """The vehicle's non-zero rejection counts by reason."""
+        return {reason: count for reason, count in zip(REJECTION_REASONS, self._rejections[vehicle].tolist()) if count}
 
     def _sampled(self, vehicle: int) -> None:
         """Tell the clock when both position and attitude have reached a new time."""
-        position_time, attitude_time = self.position_time_s[vehicle], self.attitude_time_s[vehicle]
+        row = self._floats[vehicle]
+        position_time, attitude_time = float(row[fold.POSITION_TIME]), float(row[fold.ATTITUDE_TIME])
         sample_time = position_time if position_time < attitude_time else attitude_time
         if sample_time > -math.inf:
             self.sample_clock_s[vehicle] = self.clock.observe(vehicle, sample_time)

@@ -110,7 +110,7 @@ async def _receive(raw: bool, tmp: Path, datagrams: list[list[bytes]]) -> dict[s
         "arrays": {name: getattr(state, name).copy() for name in (
             "position_ned", "velocity_ned", "euler_ned", "rates_frd", "heartbeats", "landed_state",
             "global_position", "origin_enu", "messages", "battery_pct")},
-        "times": (state.position_time_s, state.attitude_time_s),
+        "times": (state.position_time_s.tolist(), state.attitude_time_s.tolist()),
         "modes": [(m.label, m.armed) if m is not None else None for m in state.modes],
         "rejected": state.rejected_counts(),
         "events": [(e.texts, [re.sub(r"127\.0\.0\.1:\d+", "ADDRESS", note) for note in e.notes])
