@@ -89,6 +89,25 @@ def _time_reason(previous_s: float, time_s: float, max_jump_s: float) -> int:
 
 
 @njit(cache=True)
+def _sample_reason(a: float, b: float, c: float, d: float, e: float, f: float, first_bound: float,
+                   second_bound: float, previous_s: float, time_s: float, max_jump_s: float) -> int:
+    """Why a sample of two triples (``a, b, c`` within ±``first_bound``, ``d, e, f`` within
+    ±``second_bound``) at ``time_s`` cannot follow one at ``previous_s``; −1 when it can (or is
+    the first). One chain of comparisons is the common case (NaN fails every one of them); the
+    reason is worked out only for a sample that fails it."""
+    if (-first_bound <= a <= first_bound and -first_bound <= b <= first_bound and -first_bound <= c <= first_bound
+            and -second_bound <= d <= second_bound and -second_bound <= e <= second_bound
+            and -second_bound <= f <= second_bound and previous_s <= time_s <= previous_s + max_jump_s):
+        return -1
+    reason = _bound_reason(a, b, c, first_bound)
+    if reason < 0:
+        reason = _bound_reason(d, e, f, second_bound)
+    if reason < 0:
+        reason = _time_reason(previous_s, time_s, max_jump_s)
+    return reason
+
+
+@njit(cache=True)
 def fold_datagram(data: np.ndarray, vehicle: int, floats: np.ndarray, ints: np.ndarray, firsts: np.ndarray,
                   limits: np.ndarray) -> int:
     """Fold the frames of ``data`` (whole, checked unsigned MAVLink 2 frames from ``vehicle``)
@@ -131,14 +150,7 @@ def fold_datagram(data: np.ndarray, vehicle: int, floats: np.ndarray, ints: np.n
             d, e, f = np.float64(f32[4]), np.float64(f32[5]), np.float64(f32[6])
             if message_id == _ATTITUDE:
                 previous_s = row[ATTITUDE_TIME]
-                if not (-max_angle <= a <= max_angle and -max_angle <= b <= max_angle and -max_angle <= c <= max_angle
-                        and -max_rate <= d <= max_rate and -max_rate <= e <= max_rate and -max_rate <= f <= max_rate
-                        and previous_s <= time_s <= previous_s + max_jump_s):
-                    reason = _bound_reason(a, b, c, max_angle)
-                    if reason < 0:
-                        reason = _bound_reason(d, e, f, max_rate)
-                    if reason < 0:
-                        reason = _time_reason(previous_s, time_s, max_jump_s)
+                reason = _sample_reason(a, b, c, d, e, f, max_angle, max_rate, previous_s, time_s, max_jump_s)
                 if reason < 0:
                     row[EULER], row[EULER + 1], row[EULER + 2] = a, b, c
                     row[RATES], row[RATES + 1], row[RATES + 2] = d, e, f
@@ -147,16 +159,8 @@ def fold_datagram(data: np.ndarray, vehicle: int, floats: np.ndarray, ints: np.n
             else:
                 kind = KIND_LOCAL_POSITION
                 previous_s = row[POSITION_TIME]
-                if not (-max_position <= a <= max_position and -max_position <= b <= max_position
-                        and -max_position <= c <= max_position
-                        and -max_speed <= d <= max_speed and -max_speed <= e <= max_speed and -max_speed <= f <= max_speed
-                        and previous_s <= time_s <= previous_s + max_jump_s):
-                    reason = _bound_reason(a, b, c, max_position)
-                    if reason < 0:
-                        reason = _bound_reason(d, e, f, max_speed)
-                    if reason < 0:
-                        reason = _time_reason(previous_s, time_s, max_jump_s)
-                elif previous_s > -math.inf:
+                reason = _sample_reason(a, b, c, d, e, f, max_position, max_speed, previous_s, time_s, max_jump_s)
+                if reason < 0 and previous_s > -math.inf:
                     step = math.sqrt((a - row[LAST_POSITION]) ** 2 + (b - row[LAST_POSITION + 1]) ** 2
                                      + (c - row[LAST_POSITION + 2]) ** 2)
                     if step > jump_slack + max_speed * (time_s - previous_s):

@@ -22,10 +22,15 @@ from ftf_offboard.supervisor.state import FleetState
 VEHICLES = 2
 _CODEC = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 
-float32s = st.one_of(st.floats(-3.0, 3.0, width=32), st.floats(width=32), st.sampled_from([1e7, -1e9, 150.0, 7.0]))
+plausible = st.floats(-3.0, 3.0, width=32)
+float32s = st.one_of(plausible, st.floats(-500.0, 500.0, width=32), st.floats(width=32),
+                     st.sampled_from([1e7, -1e9, 150.0, 7.0]))
+"""Positions and angles: plausible, far (a jump from the last), anything (NaN, inf), out of range."""
+rates = st.one_of(plausible, plausible, plausible, float32s)
+"""Velocities and body rates: mostly plausible, so that positions get past them to the jump check."""
 int32s = st.one_of(st.integers(-2**31, 2**31 - 1), st.integers(-900_000_000, 900_000_000),
-                   st.sampled_from([-2**31, 900_000_001, -1_800_000_001]))
-time_steps_ms = st.one_of(st.integers(0, 100), st.integers(-50, -1), st.sampled_from([59_999, 61_000, 4_000_000_000]))
+                   st.sampled_from([-2**31, 900_000_000, 900_000_001, -1_800_000_001]))
+time_steps_ms = st.one_of(st.integers(0, 100), st.integers(-50, -1), st.sampled_from([59_999, 60_000, 61_000, 4_000_000_000]))
 
 
 @st.composite
@@ -41,9 +46,10 @@ def datagrams(draw: st.DrawFn) -> list[tuple[int, list[bytes]]]:
             kind = draw(st.sampled_from(["attitude", "position", "global", "landed", "battery", "quaternion"]))
             t = times_ms[vehicle]
             if kind == "attitude":
-                message = _CODEC.attitude_encode(t, *(draw(float32s) for _ in range(6)))
+                message = _CODEC.attitude_encode(t, *(draw(float32s) for _ in range(3)), *(draw(rates) for _ in range(3)))
             elif kind == "position":
-                message = _CODEC.local_position_ned_encode(t, *(draw(float32s) for _ in range(6)))
+                message = _CODEC.local_position_ned_encode(t, *(draw(float32s) for _ in range(3)),
+                                                           *(draw(rates) for _ in range(3)))
             elif kind == "global":
                 message = _CODEC.global_position_int_encode(t, draw(int32s), draw(int32s), draw(int32s), 0, 0, 0, 0, 0)
             elif kind == "landed":
