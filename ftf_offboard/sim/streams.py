@@ -87,6 +87,15 @@ class StreamSchedule:
         for msg_id, interval in self._defaults_us.items():
             self._schedule(msg_id, interval, now_us)
 
+    def copy(self) -> StreamSchedule:
+        """An independent schedule in the same state."""
+        twin = object.__new__(StreamSchedule)
+        twin._defaults_us = self._defaults_us
+        twin._intervals_us = dict(self._intervals_us)
+        twin._groups = dict(self._groups)
+        twin._heap = list(self._heap)
+        return twin
+
     def _join(self, key: tuple[int, int], msg_ids: tuple[int, ...]) -> None:
         """Add ``msg_ids`` (ascending) to the group ``key`` = (due µs, interval µs)."""
         members = self._groups.get(key)
@@ -158,3 +167,63 @@ class StreamSchedule:
             return popped[0][1]
         return tuple(msg_id for _, msg_id in sorted((due_us, msg_id) for due_us, members in popped
                                                      for msg_id in members))
+
+
+class SharedStreamSchedule:
+    """One :class:`StreamSchedule` for the links opened with the same rates at the same time:
+    the messages due at a time are popped once for all of them (:class:`LinkSchedule`).
+
+    Sound because the simulator polls every link at each time it sends telemetry, so each link's
+    own schedule would have stayed in the very state of this one. A 100-vehicle fleet popped
+    its identical schedules one by one, 8 % of the simulator's time in the lockstep grid.
+    """
+
+    __slots__ = ("_due", "_popped_us", "schedule")
+
+    def __init__(self, default_rates_hz: Mapping[int, float], now_us: int) -> None:
+        self.schedule = StreamSchedule(default_rates_hz, now_us)
+        self._popped_us: int | None = None
+        self._due: tuple[int, ...] = ()
+
+    def pop_due(self, now_us: int) -> tuple[int, ...]:
+        """:meth:`StreamSchedule.pop_due`, once per time: a second call at ``now_us`` gives the same."""
+        if now_us != self._popped_us:
+            self._due = self.schedule.pop_due(now_us)
+            self._popped_us = now_us
+        return self._due
+
+
+class LinkSchedule:
+    """One link's telemetry schedule, the :class:`StreamSchedule` API over a schedule it shares
+    (:class:`SharedStreamSchedule`) until it changes an interval, from which on it has its own
+    copy. Each time's due messages are given once, as by a schedule of its own."""
+
+    __slots__ = ("_own", "_polled_us", "_shared")
+
+    def __init__(self, shared: SharedStreamSchedule) -> None:
+        self._shared = shared
+        self._own: StreamSchedule | None = None
+        self._polled_us: int | None = None
+
+    def pop_due(self, now_us: int) -> tuple[int, ...]:
+        """The messages due at or before ``now_us``, each once (see :meth:`StreamSchedule.pop_due`)."""
+        if self._own is not None:
+            return self._own.pop_due(now_us)
+        if now_us == self._polled_us:
+            return ()
+        self._polled_us = now_us
+        return self._shared.pop_due(now_us)
+
+    def next_due_us(self) -> int | None:
+        """See :meth:`StreamSchedule.next_due_us`."""
+        return (self._own or self._shared.schedule).next_due_us()
+
+    def interval_us(self, msg_id: int) -> int:
+        """See :meth:`StreamSchedule.interval_us`."""
+        return (self._own or self._shared.schedule).interval_us(msg_id)
+
+    def set_interval(self, msg_id: int, interval_us: int, now_us: int) -> bool:
+        """See :meth:`StreamSchedule.set_interval`; this link leaves the shared schedule first."""
+        if self._own is None:
+            self._own = self._shared.schedule.copy()
+        return self._own.set_interval(msg_id, interval_us, now_us)

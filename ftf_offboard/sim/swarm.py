@@ -44,7 +44,7 @@ from ftf_offboard.sim.personality import (
     link_rates_hz,
     validate_parameter_overrides,
 )
-from ftf_offboard.sim.streams import StreamSchedule
+from ftf_offboard.sim.streams import LinkSchedule, SharedStreamSchedule
 from ftf_offboard.sim.telemetry import FleetSnapshot, capture_snapshot
 from ftf_offboard.sim.vehicle import (
     COMPONENT_ID,
@@ -257,6 +257,8 @@ class Swarm:
         self._task: asyncio.Task[None] | None = None
         self._failure: BaseException | None = None
         self._endpoints: list[MavlinkEndpoint] = []
+        self._schedules: dict[tuple[tuple[tuple[int, float], ...], int], SharedStreamSchedule] = {}
+        """The telemetry schedules links share, by their rates and the time they opened."""
 
     async def __aenter__(self) -> Swarm:
         await self.start()
@@ -318,9 +320,17 @@ class Swarm:
 
         endpoint.take_raw((_MSG_SET_ATTITUDE_TARGET,), take_setpoints)
         self._endpoints.append(endpoint)
-        link = Link(endpoint, StreamSchedule(rates, self.clock.now_us), self.options.pack_datagrams)
+        link = Link(endpoint, self._link_schedule(rates), self.options.pack_datagrams)
         holder.append(link)
         vehicle.links.append(link)
+
+    def _link_schedule(self, rates: Mapping[int, float]) -> LinkSchedule:
+        """A new link's schedule: shared with the links opened with the same rates at the same time."""
+        key = (tuple(sorted(rates.items())), self.clock.now_us)
+        shared = self._schedules.get(key)
+        if shared is None:
+            shared = self._schedules[key] = SharedStreamSchedule(rates, self.clock.now_us)
+        return LinkSchedule(shared)
 
     async def _open_tcp_link(self, vehicle: Vehicle, local: Address) -> None:
         holder: list[Link] = []
@@ -331,8 +341,7 @@ class Swarm:
         endpoint = await TcpServerEndpoint.open(source_system=vehicle.system_id, source_component=COMPONENT_ID,
                                                 on_message=deliver, local=local)
         self._endpoints.append(endpoint)  # type: ignore[arg-type]
-        link = Link(endpoint, StreamSchedule(link_rates_hz(self.options.autopilot, False),  # type: ignore[arg-type]
-                                             self.clock.now_us))
+        link = Link(endpoint, self._link_schedule(link_rates_hz(self.options.autopilot, False)))  # type: ignore[arg-type]
         holder.append(link)
         vehicle.links.append(link)
 

@@ -42,7 +42,7 @@ from ftf_offboard.sim.fleet import Fleet
 from ftf_offboard.sim.firmware import KIND_ATTITUDE, KIND_POSITION, KIND_RATES
 from ftf_offboard.sim.navigator import OffboardSetpoint
 from ftf_offboard.sim.personality import AUTOPILOT_ARDUPILOT
-from ftf_offboard.sim.streams import StreamSchedule
+from ftf_offboard.sim.streams import LinkSchedule, StreamSchedule
 from ftf_offboard.sim.telemetry import BUILDERS, FleetSnapshot
 from ftf_offboard.sim.wire import FLEET_PACKING_MIN_LINKS, fleet_telemetry_frames, telemetry_frames
 
@@ -104,7 +104,7 @@ class Link:
     """One MAVLink link of a vehicle: its socket and its telemetry schedule."""
 
     endpoint: MavlinkEndpoint
-    schedule: StreamSchedule
+    schedule: StreamSchedule | LinkSchedule
     pack_datagrams: bool = False
     """Send a batch of due telemetry as one datagram (several frames), as PX4 does."""
 

@@ -1,6 +1,6 @@
 """The stream schedule's grouped heap against a plain model of its rule (one heap entry per
 message): the same messages due, in the same order, after any sequence of SET_MESSAGE_INTERVAL
-requests and polls."""
+requests and polls; and links sharing one schedule against links with their own."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ from ftf_offboard.sim.streams import (
     MAX_INTERVAL_US,
     MIN_INTERVAL_US,
     ONBOARD_RATES_HZ,
+    LinkSchedule,
+    SharedStreamSchedule,
     StreamSchedule,
 )
 
@@ -102,3 +104,35 @@ def test_streams_at_one_rate_fall_due_together_and_a_restarted_one_rejoins_them(
     assert schedule.pop_due(60_000) == (attitude, position)
     schedule.set_interval(attitude, -1, now_us=60_000)
     assert schedule.pop_due(80_000) == (position,)
+
+
+_LINKS = 4
+_FLEET_STEP = st.one_of(
+    st.tuples(st.just("poll"), st.integers(0, 60_000), st.permutations(range(_LINKS)), st.integers(-1, _LINKS - 1)),
+    st.tuples(st.just("set"), st.integers(0, _LINKS - 1), st.sampled_from(_IDS), _INTERVALS_US),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(start_us=st.integers(0, 5_000_000), steps=st.lists(_FLEET_STEP, max_size=60))
+def test_links_sharing_a_schedule_pop_what_links_with_their_own_pop(start_us: int, steps: list[tuple]) -> None:
+    """Every link polled at each time (in any order, one of them twice), any link changing an
+    interval at any time: each link gets what a schedule of its own gives it."""
+    shared = SharedStreamSchedule(ONBOARD_RATES_HZ, start_us)
+    links = [LinkSchedule(shared) for _ in range(_LINKS)]
+    own = [StreamSchedule(ONBOARD_RATES_HZ, start_us) for _ in range(_LINKS)]
+    now_us = start_us
+    for step in steps:
+        if step[0] == "poll":
+            _, advance_us, order, again = step
+            now_us += advance_us
+            for k in order:
+                assert links[k].pop_due(now_us) == own[k].pop_due(now_us)
+            if again >= 0:
+                assert links[again].pop_due(now_us) == own[again].pop_due(now_us) == ()
+        else:
+            _, k, msg_id, interval = step
+            assert links[k].set_interval(msg_id, interval, now_us) == own[k].set_interval(msg_id, interval, now_us)
+        for link, schedule in zip(links, own):
+            assert link.next_due_us() == schedule.next_due_us()
+            assert [link.interval_us(m) for m in _IDS] == [schedule.interval_us(m) for m in _IDS]
