@@ -237,7 +237,9 @@ class FleetState:
     def handle_frames(self, vehicle: int, frames: list[bytes], message_ids: list[int], component: int) -> None:
         """:meth:`handle_frame` for one datagram's frames from ``vehicle`` in order; the clock
         hears of the vehicle's newest complete sample once, after the last frame (they arrived
-        together)."""
+        together). The compiled fold takes them (:meth:`_fold`), except a datagram with a
+        HEARTBEAT (its mode is decoded here) or with a global position while the origin may
+        still be measured, which this Python fold takes."""
         if MSG_HEARTBEAT not in message_ids and (self.origin_frozen[vehicle] or MSG_GLOBAL_POSITION_INT not in message_ids):
             self._fold(vehicle, frames[0] if len(frames) == 1 else b"".join(frames))
             return
