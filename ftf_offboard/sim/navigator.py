@@ -81,11 +81,13 @@ class Navigator:
             setpoints.set_idle(row)
             return
         mode = commander.mode
-        climb, descent = params["MPC_Z_VEL_MAX_UP"], params["MPC_Z_VEL_MAX_DN"]
         if mode is Px4Mode.OFFBOARD:
+            # Read the limits only for a setpoint to apply: most outer ticks of a streaming
+            # fleet have none (a parameter look-up was 1.6 % of the 100-vehicle grid's simulator).
             if (entered or self.offboard_dirty) and self.offboard is not None:
-                self._apply_offboard(setpoints, euler, climb, descent)
+                self._apply_offboard(setpoints, euler, params["MPC_Z_VEL_MAX_UP"], params["MPC_Z_VEL_MAX_DN"])
             return
+        climb, descent = params["MPC_Z_VEL_MAX_UP"], params["MPC_Z_VEL_MAX_DN"]
         if mode is Px4Mode.AUTO_TAKEOFF:
             target_z = self.home_enu[2] + params["MIS_TAKEOFF_ALT"]
             if position[2] >= target_z - TAKEOFF_REACHED_M:
