@@ -66,6 +66,9 @@ def free_udp_port_block(count: int = 1, avoid: Sequence[int] = (), host: str = L
     """
     rng = random.Random()
     low, high = _search_range()
+    if count >= high - low:
+        raise UsageError(f"a block of {count} UDP ports does not fit between {low} and the kernel's "
+                         f"ephemeral ports ({high})")
     for _ in range(200):
         base = rng.randrange(low, high - count)
         ports = range(base, base + count)

@@ -6,6 +6,9 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
+import pytest
+
+from ftf_offboard.errors import UsageError
 from ftf_offboard.ports import LOOPBACK, PX4_FIXED_PORTS, free_udp_port_block
 
 
@@ -23,3 +26,8 @@ def test_blocks_are_free_and_clear_of_px4_avoid_and_the_ephemeral_range() -> Non
         assert ports.stop <= max(_ephemeral_low(), 32768), base
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind((LOOPBACK, free_udp_port_block(1)))
+
+
+def test_a_block_too_large_for_the_range_is_a_one_line_error() -> None:
+    with pytest.raises(UsageError, match="does not fit"):
+        free_udp_port_block(60000)
