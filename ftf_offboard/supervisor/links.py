@@ -209,16 +209,16 @@ class Links:
         """:meth:`_deliver_frame` for a datagram's checked unsigned frames of the streamed telemetry.
 
         A datagram from one sender (one system and component id, as PX4 and the built-in
-        vehicle pack them) of a vehicle already heard from its own address, without a
-        HEARTBEAT, is routed once: its sequence numbers counted, one ``.tlog`` write with one
-        timestamp (its frames arrived together), its frames folded into the state together.
-        Anything else (several senders, a heartbeat, a vehicle not yet heard, another
+        vehicle pack them) of a vehicle already heard from its own address is routed once: its
+        sequence numbers counted, one ``.tlog`` write with one timestamp (its frames arrived
+        together), its frames folded into the state together. Anything else (several senders,
+        a vehicle not yet heard, whose first autopilot heartbeat must be found, another
         address) is taken frame by frame, where each is counted or dropped on its own."""
         first = frames[0]
         system_id, component = first[5], first[6]
         vehicle = self._by_endpoint_sysid.get((endpoint_index, system_id))
         route = self._routes[vehicle] if vehicle is not None else None
-        if (route is None or not route.heard or address != route.source or _MSG_HEARTBEAT in message_ids
+        if (route is None or not route.heard or address != route.source
                 or any(frame[5] != system_id or frame[6] != component for frame in frames)):
             for frame, message_id in zip(frames, message_ids):
                 self._deliver_frame(endpoint_index, frame, message_id, address)

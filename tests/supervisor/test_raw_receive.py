@@ -45,7 +45,7 @@ def _frames(rng: np.random.Generator) -> list[list[bytes]]:
         datagrams.append([pack(s, codecs[s].heartbeat_encode(2, 12, base, Px4Mode.OFFBOARD.custom_mode, 4))])
     gcs = mavlink.MAVLink(None, srcSystem=2, srcComponent=190)
     datagrams.append([bytes(gcs.heartbeat_encode(6, 8, 0, 0, 4).pack(gcs))])
-    # Two senders in one datagram, and a heartbeat with telemetry: taken frame by frame.
+    # Two senders in one datagram (taken frame by frame), and a heartbeat with telemetry.
     datagrams.append([pack(1, codecs[1].attitude_encode(10, 0.2, 0.0, 0.0, 0, 0, 0)),
                       pack(2, codecs[2].attitude_encode(10, 0.3, 0.0, 0.0, 0, 0, 0))])
     datagrams.append([pack(3, codecs[3].heartbeat_encode(2, 12, base, Px4Mode.OFFBOARD.custom_mode, 4)),
