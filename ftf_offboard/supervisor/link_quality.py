@@ -131,19 +131,19 @@ class VehicleSequences:
         self.components: dict[int, SequenceCounter] = {}
 
     def observe(self, component: int, sequence: int) -> None:
-        counter = self.components.get(component)
-        if counter is None:
-            counter = self.components[component] = SequenceCounter()
-        counter.observe(sequence)
+        self._counter(component).observe(sequence)
 
     def observe_frames(self, component: int, frames: list[bytes]) -> None:
         """:meth:`observe` for each of one component's MAVLink 2 frames, in order."""
+        observe = self._counter(component).observe
+        for frame in frames:
+            observe(frame[4])
+
+    def _counter(self, component: int) -> SequenceCounter:
         counter = self.components.get(component)
         if counter is None:
             counter = self.components[component] = SequenceCounter()
-        observe = counter.observe
-        for frame in frames:
-            observe(frame[4])
+        return counter
 
     def totals(self) -> tuple[int, int]:
         """(received, lost) over every component."""
